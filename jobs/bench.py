@@ -1,0 +1,142 @@
+"""Speed of the learners on the paper's 100x100 maze, in one process, as ratios.
+
+    python -m jobs.bench [--steps 2000000] [--repeat 3] [--json out.json]
+
+Every kernel is compiled and warmed up first; each system then runs ``--steps`` steps of
+the paper's loop ``--repeat`` times and the fastest repeat counts (the least disturbed by
+the rest of the machine). Targets (issue 2): Q-learning near a plain compiled loop; Fast
+Q(lambda) <= 1.7x Q-learning at every lambda and max/min across lambda <= 1.25; PW at
+lambda = 0.95 >= 3x Fast, growing with lambda.
+"""
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+from numba import njit
+
+import qlambda
+from qlambda import loop, rng
+from qlambda.experiment import Schedule, run_learner
+
+LAMBDAS = (0.5, 0.7, 0.9, 0.95, 0.99)
+PAPER_BETA = {0.5: 0.0, 0.7: 0.1, 0.9: 0.2, 0.95: 0.3, 0.99: 0.4}
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def plain_q_learning(Q, next_state, start, goal, state_rng, steps, gamma):
+    """Q-learning written out by hand in one function: the floor for the learner kernels."""
+    n_actions = next_state.shape[1]
+    s = start
+    reward = 0.0
+    for t in range(steps):
+        a = loop.max_random_action(Q, s, n_actions, 0.5 + 0.5 * t / steps, state_rng)
+        s_next = next_state[s, a]
+        node = s * n_actions + a
+        if s_next == goal:
+            Q[node] += 1000.0 - Q[node]
+            reward += 1000.0
+            s = start
+        else:
+            v = Q[s_next * n_actions]
+            for b in range(1, n_actions):
+                v = max(v, Q[s_next * n_actions + b])
+            Q[node] += -1.0 + gamma * v - Q[node]
+            reward -= 1.0
+            s = s_next
+    return reward
+
+
+def time_plain(maze, steps):
+    Q = np.zeros(maze.n_states * maze.n_actions)
+    args = (maze.next_state, maze.start_state, maze.goal_state)
+    plain_q_learning(Q.copy(), *args, rng.make_rng(0), 1000, 0.99)  # compile
+    cpu0 = time.thread_time()
+    plain_q_learning(Q, *args, rng.make_rng(0), steps, 0.99)
+    return (time.thread_time() - cpu0) / steps * 1e9
+
+
+def time_system(maze, name, lam, beta, steps):
+    learner = qlambda.make_learner(name, maze.n_states, maze.n_actions, gamma=0.99, lam=lam,
+                                   beta=beta, cutoff=0.01, pw_rate="own")
+    result = run_learner(learner, maze, Schedule(steps=steps, seed=0,
+                                                 final_window=min(10_000, steps)))
+    return result.cpu_time_s / steps * 1e9, result.updates_per_step
+
+
+def systems():
+    yield "Q-learning", "q", 0.0, 0.0
+    for name, label in (("fast", "Fast"), ("pw", "PW")):
+        for lam in LAMBDAS:
+            yield f"{label} Q({lam})", name, lam, PAPER_BETA[lam]
+    yield "naive Q(0.9)", "naive", 0.9, 0.2
+
+
+def measure(steps, repeat, naive_steps):
+    maze = qlambda.generate_maze(0)
+    qlambda.warm_up()
+    rows = {"plain compiled loop": dict(ns_per_step=min(time_plain(maze, steps)
+                                                        for _ in range(repeat)),
+                                        updates_per_step=1.0, steps=steps)}
+    for label, name, lam, beta in systems():
+        n = naive_steps if name == "naive" else steps
+        runs = [time_system(maze, name, lam, beta, n) for _ in range(repeat)]
+        rows[label] = dict(ns_per_step=min(r[0] for r in runs), updates_per_step=runs[0][1],
+                           steps=n)
+    return rows
+
+
+def verdicts(rows):
+    ns = {k: v["ns_per_step"] for k, v in rows.items()}
+    fast = [ns[f"Fast Q({lam})"] for lam in LAMBDAS]
+    pw = [ns[f"PW Q({lam})"] for lam in LAMBDAS]
+    q = ns["Q-learning"]
+    checks = {
+        "Q-learning / plain compiled loop": (q / ns["plain compiled loop"], "report"),
+        "max Fast / Q-learning (<= 1.7)": (max(fast) / q, max(fast) / q <= 1.7),
+        "Fast max/min across lambda (<= 1.25)": (max(fast) / min(fast),
+                                                 max(fast) / min(fast) <= 1.25),
+        "PW / Fast at lambda 0.95 (>= 3)": (pw[3] / fast[3], pw[3] / fast[3] >= 3),
+        "PW grows with lambda": (pw[-1] / pw[0],
+                                 all(a < b for a, b in zip(pw, pw[1:], strict=False))),
+    }
+    return {k: {"value": v, "ok": ok} for k, (v, ok) in checks.items()}
+
+
+def print_report(rows, checks, out=sys.stdout):
+    q = rows["Q-learning"]["ns_per_step"]
+    print(f"{'system':22} {'ns/step':>9} {'x Q-learning':>13} {'updates/step':>13} {'steps':>10}",
+          file=out)
+    for label, row in rows.items():
+        print(f"{label:22} {row['ns_per_step']:9.1f} {row['ns_per_step'] / q:13.2f} "
+              f"{row['updates_per_step']:13.2f} {row['steps']:10d}", file=out)
+    print(file=out)
+    for name, check in checks.items():
+        verdict = "" if check["ok"] == "report" else ("PASS" if check["ok"] else "FAIL")
+        print(f"{name:42} {check['value']:7.2f}  {verdict}", file=out)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python -m jobs.bench",
+                                     description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=2_000_000, help="steps per timed run")
+    parser.add_argument("--repeat", type=int, default=3, help="repeats; the fastest counts")
+    parser.add_argument("--naive-steps", type=int, default=20_000,
+                        help="steps for the dense O(|S||A|) reference (it is ~10^4x slower)")
+    parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    args = parser.parse_args(argv)
+    if args.steps < 1_000_000:
+        parser.error("--steps must be >= 1000000 (the issue's minimum)")
+    rows = measure(args.steps, max(1, args.repeat), args.naive_steps)
+    checks = verdicts(rows)
+    print_report(rows, checks)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"systems": rows, "checks": checks}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,172 @@
+"""The paper's maze experiment (Sect. 4): max-random action selection with P_max rising
+linearly over the run, -1 per step, a goal reward and a reset to the start at the goal,
+reward monitored every 10,000 steps.
+
+One compiled loop serves every learner: the learner's compiled ``prepare`` and ``update``
+are arguments of ``run_block``, so numba builds (and caches) one specialised kernel per kind.
+The run is cut into blocks at every monitoring point (and at the start of the final window),
+so the CPU time of each block is measured around a compiled call: JIT time is never in it.
+"""
+
+import time
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from . import learners, rng, validate
+from .maze import Maze
+
+RESULTS_VERSION = 1  # bump when a result's meaning changes: the table refuses to mix versions
+
+
+@dataclass(frozen=True, eq=False)
+class RunResult:
+    curve: np.ndarray  # reward collected in each monitoring block
+    cpu_curve: np.ndarray  # CPU seconds of each block
+    block_ends: np.ndarray  # environment step at the end of each block
+    final_performance: float  # reward in the final window
+    total_performance: float  # reward over the whole run
+    cpu_time_s: float  # CPU seconds of the learning loop (compilation excluded)
+    updates: int  # Q-value updates performed
+    goals: int  # goals reached
+    steps: int
+
+    @property
+    def updates_per_step(self) -> float:
+        return self.updates / self.steps
+
+    def to_dict(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        for key in ("curve", "cpu_curve", "block_ends"):
+            d[key] = d[key].tolist()
+        d["updates_per_step"] = self.updates_per_step
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RunResult":
+        return cls(
+            curve=np.asarray(d["curve"], dtype=np.float64),
+            cpu_curve=np.asarray(d["cpu_curve"], dtype=np.float64),
+            block_ends=np.asarray(d["block_ends"], dtype=np.int64),
+            **{k: d[k] for k in ("final_performance", "total_performance", "cpu_time_s",
+                                 "updates", "goals", "steps")},
+        )
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """What run_one needs besides the learner: the paper's loop settings, validated."""
+
+    steps: int
+    seed: int
+    goal_reward: float = 1000.0
+    step_reward: float = -1.0
+    monitor_every: int = 10_000
+    final_window: int = 10_000
+    p_max_start: float = 0.5
+    p_max_end: float = 1.0
+    episodic: bool = True
+
+    def __post_init__(self):
+        validate.integer("steps", self.steps, minimum=1)
+        validate.integer("seed", self.seed, minimum=0)
+        validate.real("goal_reward", self.goal_reward)
+        validate.real("step_reward", self.step_reward)
+        validate.integer("monitor_every", self.monitor_every, minimum=1)
+        validate.integer("final_window", self.final_window, minimum=1)
+        if self.final_window > self.steps:
+            raise ValueError(f"final_window ({self.final_window}) exceeds steps ({self.steps})")
+        validate.unit_interval("p_max_start", self.p_max_start)
+        validate.unit_interval("p_max_end", self.p_max_end)
+
+    def chunks(self):
+        """(begin, length) pieces: cut at every monitoring point and where the final window
+        starts, so each piece lies in one monitoring block and on one side of the window."""
+        cuts = set(range(self.monitor_every, self.steps, self.monitor_every))
+        cuts |= {self.steps - self.final_window, self.steps}
+        cuts.discard(0)
+        begin = 0
+        for end in sorted(cuts):
+            yield begin, end - begin
+            begin = end
+
+
+def run_one(maze: Maze, algorithm: str, lam: float = 0.0, beta: float = 0.0,
+            steps: int = 5_000_000, seed: int = 0, *, gamma: float = 0.99, alpha0: float = 1.0,
+            trace: str = "accumulating", cutoff: float = learners.DEFAULT_CUTOFF,
+            rescale_threshold: float = learners.fast.DEFAULT_RESCALE_THRESHOLD,
+            trace_floor: float | None = None, pw_rate: str = "current",
+            goal_reward: float = 1000.0,
+            step_reward: float = -1.0, monitor_every: int = 10_000, final_window: int = 10_000,
+            p_max_start: float = 0.5, p_max_end: float = 1.0,
+            reset_at_goal: bool = True) -> RunResult:
+    """Run the paper's experiment with one learner on one maze; same inputs, same bits.
+
+    reset_at_goal=True (the default) ends a trial at G: the goal transition does not
+    bootstrap and all traces are reset. False makes the run one endless trial: the move into
+    G is an ordinary transition to S, bootstrapping from V(S), traces kept.
+    """
+    if not isinstance(maze, Maze):
+        raise ValueError(f"maze must be a qlambda Maze, got {type(maze).__name__}")
+    learner = learners.make_learner(
+        algorithm, maze.n_states, maze.n_actions, gamma=gamma, lam=lam, beta=beta,
+        alpha0=alpha0, trace=trace, cutoff=cutoff, rescale_threshold=rescale_threshold,
+        trace_floor=trace_floor, pw_rate=pw_rate)
+    schedule = Schedule(steps, seed, goal_reward, step_reward, monitor_every, final_window,
+                        p_max_start, p_max_end, bool(reset_at_goal))
+    return run_learner(learner, maze, schedule)
+
+
+def run_learner(learner: learners.Learner, maze: Maze, schedule: Schedule) -> RunResult:
+    """The whole-run loop: compiled blocks, timed one by one with the thread's CPU clock
+    (a Ray actor's other threads must not count)."""
+    kernel = learner.kernel
+    warm_up_kernel(kernel)
+    state_rng = rng.make_rng(schedule.seed)
+    n_blocks = -(-schedule.steps // schedule.monitor_every)
+    curve = np.zeros(n_blocks)
+    cpu_curve = np.zeros(n_blocks)
+    final = total = 0.0
+    goals = 0
+    s = maze.start_state
+    for begin, length in schedule.chunks():
+        cpu0 = time.thread_time()
+        reward, reached, s = kernel.run_block(
+            learner.state, maze.next_state, maze.start_state,
+            maze.goal_state, state_rng, begin, length, schedule.steps, schedule.p_max_start,
+            schedule.p_max_end, schedule.step_reward, schedule.goal_reward, schedule.episodic, s)
+        block = begin // schedule.monitor_every
+        cpu_curve[block] += time.thread_time() - cpu0
+        curve[block] += reward
+        total += reward
+        goals += reached
+        if begin >= schedule.steps - schedule.final_window:
+            final += reward
+    block_ends = np.minimum(np.arange(1, n_blocks + 1) * schedule.monitor_every, schedule.steps)
+    return RunResult(curve, cpu_curve, block_ends.astype(np.int64), final, total,
+                     float(cpu_curve.sum()), learner.updates, goals, schedule.steps)
+
+
+_WARM: set = set()
+
+
+def warm_up_kernel(kernel) -> None:
+    """Compile (or load from numba's cache) this kind's kernels on a throwaway 4x4 maze."""
+    if kernel.__name__ in _WARM:
+        return
+    from .maze import generate_maze
+
+    tiny = generate_maze(0, size=4, blocked=0.0)
+    name = kernel.__name__.rsplit(".", 1)[-1]
+    warm = learners.make_learner(name, tiny.n_states, tiny.n_actions, gamma=0.9, lam=0.5)
+    warm.kernel.run_block(warm.state, tiny.next_state,
+              tiny.start_state, tiny.goal_state, rng.make_rng(0), 0, 100, 100, 0.5, 1.0,
+              -1.0, 10.0, True, tiny.start_state)
+    warm.q_table()
+    _WARM.add(kernel.__name__)
+
+
+def warm_up() -> None:
+    """Compile or load every learner's kernels once in this process (before timing runs)."""
+    for kernel in learners.KINDS.values():
+        warm_up_kernel(kernel)

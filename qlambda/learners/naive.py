@@ -1,0 +1,56 @@
+"""A dense, textbook Q(lambda) (Peng & Williams' update order): every SAP's trace and Q-value
+is touched every step, O(|S||A|) a step. The reference the exactness tests compare against."""
+
+from numba import njit
+
+from ..loop import compile_replay, compile_run_block
+from .common import C_ACTIONS, C_UPDATES, learning_rate, max_value
+from .common import new_state as _layout
+
+F_TRACE = 0
+I_VISITS = 0
+G_GAMMA, G_GAMMA_LAMBDA, G_ALPHA0, G_BETA = 0, 1, 2, 3
+C_REPLACING = 2
+
+
+def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing, **_):
+    return _layout(n_states, n_actions, float_fields=1, int_fields=1,
+                   floats=[gamma, gamma * lam, alpha0, beta], ints=[int(replacing)])
+
+
+@njit(cache=True, inline="always")
+def prepare(Q, F, I, H, G, C, s):
+    """Nothing is postponed."""
+
+
+@njit(cache=True, inline="always")
+def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
+    n_actions = C[C_ACTIONS]
+    node = s * n_actions + a
+    I[I_VISITS, node] += 1
+    alpha = learning_rate(G[G_ALPHA0], G[G_BETA], I[I_VISITS, node])
+    target = r if terminal else r + G[G_GAMMA] * max_value(Q, s_next, n_actions)
+    e_prime = target - Q[node]
+    e = target - max_value(Q, s, n_actions)
+    for n in range(Q.shape[0]):
+        F[F_TRACE, n] *= G[G_GAMMA_LAMBDA]  # every trace decays ...
+        Q[n] += alpha * e * F[F_TRACE, n]  # ... and every traced SAP moves by alpha e_t l
+    Q[node] += alpha * e_prime  # the current SAP also gets its one-step error
+    if C[C_REPLACING]:
+        for b in range(n_actions):
+            F[F_TRACE, s * n_actions + b] = 0.0
+        F[F_TRACE, node] = 1.0
+    else:
+        F[F_TRACE, node] += 1.0
+    if terminal:
+        F[F_TRACE, :] = 0.0
+    C[C_UPDATES] += Q.shape[0] + 1
+
+
+@njit(cache=True)
+def settle(Q, F, I, H, G, C):
+    """Nothing is postponed."""
+
+
+run_block = compile_run_block(prepare, update)
+replay = compile_replay(prepare, update)

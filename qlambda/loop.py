@@ -1,0 +1,98 @@
+"""The compiled loops shared by every learner: max-random action selection and the paper's
+whole-run loop, specialised per learner kind by closing over its compiled prepare/update.
+
+Each learner module builds its kernels with ``compile_run_block(prepare, update)`` at import;
+numba inlines the learner into the loop (``inline="always"`` throughout: a call that is not
+inlined costs more than a whole Q-learning step) and caches each specialisation on disk.
+"""
+
+import numpy as np
+from numba import njit
+
+from . import rng
+
+
+@njit(cache=True, inline="always")
+def greedy_action(Q, s, n_actions, u):
+    """argmax_a Q(s, a), ties broken uniformly at random by u, a uniform number in [0, 1).
+
+    u is drawn by the caller so the common case (one best action) has no call in it.
+    """
+    base = s * n_actions
+    best = Q[base]
+    arg = 0
+    for b in range(1, n_actions):
+        if Q[base + b] > best:
+            best = Q[base + b]
+            arg = b
+    ties = 0
+    for b in range(n_actions):
+        if Q[base + b] == best:
+            ties += 1
+    if ties == 1:
+        return arg
+    pick = np.int64(u * ties)
+    for b in range(n_actions):
+        if Q[base + b] == best:
+            if pick == 0:
+                return b
+            pick -= 1
+    return arg
+
+
+@njit(cache=True, inline="always")
+def max_random_action(Q, s, n_actions, p_max, state_rng):
+    """Greedy with probability P_max, else a uniformly random action (two draws a step)."""
+    explore = rng.uniform(state_rng) >= p_max
+    u = rng.uniform(state_rng)
+    if explore:
+        return np.int64(u * n_actions)
+    return greedy_action(Q, s, n_actions, u)
+
+
+def compile_run_block(prepare, update):
+    """The whole-run loop specialised to one learner kind."""
+
+    @njit(cache=True, _nrt=False, error_model="numpy")
+    def run_block(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
+                  p_start, p_end, step_reward, goal_reward, episodic, s):
+        """Run steps [t_begin, t_begin + n_steps) from state s; return (reward, goals, s)."""
+        Q, F, I, H, G, C = st
+        n_actions = next_state.shape[1]
+        reward = 0.0
+        goals = 0
+        slope = (p_end - p_start) / total_steps
+        for t in range(t_begin, t_begin + n_steps):
+            prepare(Q, F, I, H, G, C, s)  # Fast Q(lambda): Local Update Q(s, .) first
+            a = max_random_action(Q, s, n_actions, p_start + slope * t, state_rng)
+            s_next = next_state[s, a]
+            if s_next == goal:
+                reward += goal_reward
+                goals += 1
+                if episodic:  # the trial ends: no bootstrap from G, traces reset
+                    update(Q, F, I, H, G, C, s, a, goal_reward, s_next, True)
+                else:  # one endless trial: G leads back to S like any other move
+                    update(Q, F, I, H, G, C, s, a, goal_reward, start, False)
+                s = start
+            else:
+                reward += step_reward
+                update(Q, F, I, H, G, C, s, a, step_reward, s_next, False)
+                s = s_next
+        return reward, goals, s
+
+    return run_block
+
+
+def compile_replay(prepare, update):
+    """A kernel feeding a recorded experience sequence to a learner, exactly as
+    Learner.update does one experience at a time."""
+
+    @njit(cache=True, _nrt=False, error_model="numpy")
+    def replay(st, states, actions, rewards, next_states, terminals):
+        Q, F, I, H, G, C = st
+        for i in range(states.shape[0]):
+            prepare(Q, F, I, H, G, C, states[i])
+            update(Q, F, I, H, G, C, states[i], actions[i], rewards[i], next_states[i],
+                   terminals[i])
+
+    return replay

@@ -1,0 +1,186 @@
+"""The paper's random mazes: a square grid with an outer wall, about 20% of the inner fields
+blocked, one start S and goal G shared by all mazes, unsolvable draws discarded and redrawn.
+
+Maze ``index`` of a set is drawn from its own stream ``(seed, index)``, so any one maze can be
+rebuilt alone (as a Ray worker does) and equals the one in ``generate_mazes``.
+"""
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import validate
+
+# Actions as in the paper: north, east, south, west, as (row, column) moves.
+ACTIONS = ((-1, 0), (0, 1), (1, 0), (0, -1))
+ACTION_NAMES = ("north", "east", "south", "west")
+MAX_DRAWS = 1000  # draws per maze before a request is declared impossible
+
+
+@dataclass(frozen=True, eq=False)
+class Maze:
+    grid: np.ndarray  # bool (size, size): True = blocked (the outer wall included)
+    start: tuple[int, int]
+    goal: tuple[int, int]
+    shortest_path: int  # fewest moves from start to goal (BFS)
+    size: int
+    blocked: float  # the requested fraction of blocked inner fields
+    seed: int
+    index: int
+    _next: np.ndarray = field(repr=False, default=None)
+
+    @property
+    def n_states(self) -> int:
+        return self.size * self.size
+
+    @property
+    def n_actions(self) -> int:
+        return len(ACTIONS)
+
+    def state(self, cell: tuple[int, int]) -> int:
+        return cell[0] * self.size + cell[1]
+
+    @property
+    def start_state(self) -> int:
+        return self.state(self.start)
+
+    @property
+    def goal_state(self) -> int:
+        return self.state(self.goal)
+
+    @property
+    def next_state(self) -> np.ndarray:
+        """int64 (n_states, 4): where each action leads; a blocked move stays put."""
+        return self._next
+
+    def optimum(self, window: int = 10_000, goal_reward: float = 1000.0,
+                step_reward: float = -1.0) -> float:
+        """Reward of an agent that walks shortest paths only, over ``window`` steps.
+
+        Each trial of L moves earns (L - 1) step rewards and one goal reward.
+        """
+        per_trial = (self.shortest_path - 1) * step_reward + goal_reward
+        return window / self.shortest_path * per_trial
+
+    def to_text(self) -> str:
+        """'#' blocked, '.' free, 'S' start, 'G' goal; one line per row."""
+        rows = []
+        for r in range(self.size):
+            line = ["#" if b else "." for b in self.grid[r]]
+            if r == self.start[0]:
+                line[self.start[1]] = "S"
+            if r == self.goal[0]:
+                line[self.goal[1]] = "G"
+            rows.append("".join(line))
+        return "\n".join(rows)
+
+    def __str__(self) -> str:
+        return self.to_text()
+
+    def to_rgb(self, scale: int = 4) -> np.ndarray:
+        """uint8 (H, W, 3) image: walls dark, free fields white, S green, G red."""
+        img = np.where(self.grid[..., None], 40, 255).astype(np.uint8).repeat(3, axis=2)
+        img[self.start] = (0, 160, 0)
+        img[self.goal] = (200, 0, 0)
+        return img.repeat(scale, axis=0).repeat(scale, axis=1)
+
+    def save_png(self, path, scale: int = 4) -> None:
+        import matplotlib.image  # only the reports need it
+
+        matplotlib.image.imsave(path, self.to_rgb(scale))
+
+
+def generate_mazes(count: int = 20, size: int = 100, blocked: float = 0.2, seed: int = 0,
+                   start=None, goal=None) -> list[Maze]:
+    """``count`` solvable random mazes (the paper's default: 20 of 100x100, 20% blocked)."""
+    count = validate.integer("count", count, minimum=1)
+    return [generate_maze(i, size, blocked, seed, start, goal) for i in range(count)]
+
+
+def generate_maze(index: int, size: int = 100, blocked: float = 0.2, seed: int = 0,
+                  start=None, goal=None) -> Maze:
+    """Maze number ``index`` of the set ``(size, blocked, seed)``."""
+    index = validate.integer("index", index, minimum=0)
+    size, blocked, seed = _check_request(size, blocked, seed)
+    start = _inner_cell("start", start, size, default=(1, 1))
+    goal = _inner_cell("goal", goal, size, default=(size - 2, size - 2))
+    if start == goal:
+        raise ValueError(f"start and goal must differ, both are {start}")
+    rng = np.random.default_rng([seed, index])
+    for _ in range(MAX_DRAWS):
+        grid = _draw_grid(rng, size, blocked, start, goal)
+        length = shortest_path(grid, start, goal)
+        if length is not None:
+            return Maze(grid, start, goal, length, size, blocked, seed, index,
+                        _next_state_table(grid))
+    raise ValueError(
+        f"no solvable {size}x{size} maze with blocked={blocked} in {MAX_DRAWS} draws "
+        f"(seed={seed}, index={index}): lower `blocked`"
+    )
+
+
+def _check_request(size, blocked, seed):
+    size = validate.integer("size", size)
+    if size < 4:
+        raise ValueError(
+            f"size must be >= 4 (an outer wall around distinct start and goal corners), got {size}"
+        )
+    blocked = validate.real("blocked", blocked)
+    if not 0.0 <= blocked < 1.0:
+        raise ValueError(f"blocked must be in [0, 1), the fraction of inner fields, got {blocked}")
+    seed = validate.integer("seed", seed, minimum=0)
+    return size, blocked, seed
+
+
+def _inner_cell(name, cell, size, default):
+    if cell is None:
+        return default
+    try:
+        r, c = (int(v) for v in cell)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (row, column) pair, got {cell!r}") from None
+    if not (1 <= r <= size - 2 and 1 <= c <= size - 2):
+        raise ValueError(f"{name} {cell!r} is not an inner field of a {size}x{size} maze")
+    return (r, c)
+
+
+def _draw_grid(rng, size, blocked, start, goal):
+    """Outer wall plus round(blocked * inner fields) blocked inner fields, never S or G."""
+    grid = np.zeros((size, size), dtype=bool)
+    grid[0, :] = grid[-1, :] = grid[:, 0] = grid[:, -1] = True
+    inner = [(r, c) for r in range(1, size - 1) for c in range(1, size - 1)
+             if (r, c) != start and (r, c) != goal]
+    n_blocked = min(round(blocked * (size - 2) ** 2), len(inner))
+    for k in rng.choice(len(inner), size=n_blocked, replace=False):
+        grid[inner[k]] = True
+    return grid
+
+
+def shortest_path(grid: np.ndarray, start, goal) -> int | None:
+    """Fewest moves from start to goal through free fields (BFS), or None if unreachable."""
+    size = grid.shape[0]
+    dist = {tuple(start): 0}
+    frontier = deque([tuple(start)])
+    while frontier:
+        cell = frontier.popleft()
+        if cell == tuple(goal):
+            return dist[cell]
+        for dr, dc in ACTIONS:
+            nxt = (cell[0] + dr, cell[1] + dc)
+            if 0 <= nxt[0] < size and 0 <= nxt[1] < size and not grid[nxt] and nxt not in dist:
+                dist[nxt] = dist[cell] + 1
+                frontier.append(nxt)
+    return None
+
+
+def _next_state_table(grid: np.ndarray) -> np.ndarray:
+    size = grid.shape[0]
+    table = np.empty((size * size, len(ACTIONS)), dtype=np.int64)
+    for r in range(size):
+        for c in range(size):
+            for a, (dr, dc) in enumerate(ACTIONS):
+                nr, nc = r + dr, c + dc
+                ok = 0 <= nr < size and 0 <= nc < size and not grid[nr, nc]
+                table[r * size + c, a] = nr * size + nc if ok else r * size + c
+    return table

@@ -1,0 +1,51 @@
+"""Experience streams for the exactness tests: random MDPs and maze walks, as arrays."""
+
+import numpy as np
+
+import qlambda
+
+
+def random_mdp_experience(n_states, n_actions, steps, seed, p_terminal=0.05):
+    """Uniformly random transitions with N(0, 1) rewards; a trial ends with p_terminal."""
+    rng = np.random.default_rng(seed)
+    states = np.empty(steps, np.int64)
+    actions = rng.integers(n_actions, size=steps)
+    rewards = rng.normal(size=steps)
+    next_states = rng.integers(n_states, size=steps)
+    terminals = rng.random(steps) < p_terminal
+    s = 0
+    for i in range(steps):
+        states[i] = s
+        s = 0 if terminals[i] else next_states[i]
+    return states, actions, rewards, next_states, terminals
+
+
+def maze_experience(maze, steps, seed, goal_reward=1000.0):
+    """A random walk through a maze: -1 a step, the goal ends a trial and restarts at S."""
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(maze.n_actions, size=steps)
+    states = np.empty(steps, np.int64)
+    next_states = np.empty(steps, np.int64)
+    rewards = np.full(steps, -1.0)
+    terminals = np.zeros(steps, np.bool_)
+    s = maze.start_state
+    for i in range(steps):
+        states[i] = s
+        s2 = maze.next_state[s, actions[i]]
+        next_states[i] = s2
+        if s2 == maze.goal_state:
+            rewards[i], terminals[i] = goal_reward, True
+            s2 = maze.start_state
+        s = s2
+    return states, actions, rewards, next_states, terminals
+
+
+def replay(name, n_states, n_actions, experience, **params):
+    """Q-table of learner `name` after the compiled replay of `experience`."""
+    learner = qlambda.make_learner(name, n_states, n_actions, **params)
+    learner.kernel.replay(learner.state, *experience)
+    return learner.q_table()
+
+
+def relative_error(q, reference):
+    return float(np.abs(q - reference).max() / max(np.abs(reference).max(), 1e-300))
