@@ -6,8 +6,8 @@ hand plain arrays to the learner's inlined functions (unpacking a tuple inside t
 costs reference counting of every array on every step):
 
     Q      float64 (n_saps,)      Q-values, node = s * n_actions + a
-    F      float64 (k_f, n_saps)  per-SAP float fields (traces, ...)
-    I      int64   (k_i, n_saps)  per-SAP int fields (occurrence counts, ...)
+    F      float64 (n_saps, k_f)  per-SAP float fields (traces, ...), one row a SAP
+    I      int64   (n_saps, k_i)  per-SAP int fields (occurrence counts, ...), one row a SAP
     H      int64   (3, n_saps+1)  the history list: next, prev, member; sentinel n_saps
     G      float64 (k_g,)         global floats (gamma, ...)
     C      int64   (k_c,)         global ints; C[0] = n_actions, C[1] = updates performed
@@ -29,8 +29,8 @@ def new_state(n_states, n_actions, *, float_fields, int_fields, floats, ints=())
     H[H_PREV, :] = n_saps
     return (
         np.zeros(n_saps),
-        np.zeros((float_fields, n_saps)),
-        np.zeros((int_fields, n_saps), dtype=np.int64),
+        np.zeros((n_saps, float_fields)),
+        np.zeros((n_saps, int_fields), dtype=np.int64),
         H,
         np.asarray(floats, dtype=np.float64),
         np.array([n_actions, 0, *ints], dtype=np.int64),

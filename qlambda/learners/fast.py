@@ -18,6 +18,7 @@ Per-trial Deltas live in a ring of TRIAL_RING slots; a sweep settles H before a 
 reused, so no SAP can refer to an overwritten Delta.
 """
 
+import numpy as np
 from numba import njit
 
 from ..loop import compile_replay, compile_run_block
@@ -35,8 +36,10 @@ from .common import new_state as _layout
 
 TRIAL_RING = 1024
 DEFAULT_RESCALE_THRESHOLD = 1e-6
-F_ALPHA, F_SCALED_TRACE, F_DELTA = 0, 1, 2  # alpha_k(s, a) of the latest occurrence, l', delta
-I_VISITS, I_TRIAL = 0, 1
+# One row of F per SAP holds all a Local Update reads (one cache line, not four): alpha_k of
+# its latest occurrence, l', delta, and its trial (a float: exact up to 2**53 trials).
+F_ALPHA, F_SCALED_TRACE, F_DELTA, F_TRIAL = 0, 1, 2, 3
+I_VISITS = 0
 G_GAMMA, G_GAMMA_LAMBDA, G_PHI, G_THRESHOLD, G_FLOOR, G_ALPHA0, G_BETA, G_RING = range(8)
 C_REPLACING, C_TRIAL, C_SWEPT_TRIAL, C_RESCALES = 2, 3, 4, 5
 
@@ -44,10 +47,10 @@ C_REPLACING, C_TRIAL, C_SWEPT_TRIAL, C_RESCALES = 2, 3, 4, 5
 def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
               rescale_threshold, trace_floor, **_):
     globals_ = [gamma, gamma * lam, 1.0, rescale_threshold, trace_floor, alpha0, beta]
-    st = _layout(n_states, n_actions, float_fields=3, int_fields=2,
+    st = _layout(n_states, n_actions, float_fields=4, int_fields=1,
                  floats=globals_ + [0.0] * TRIAL_RING,  # Delta_M of trial M: G[G_RING + M % R]
                  ints=[int(replacing), 0, 0, 0])
-    st[1][F_ALPHA, :] = alpha0
+    st[1][:, F_ALPHA] = alpha0
     return st
 
 
@@ -63,16 +66,16 @@ def local_update(Q, F, I, G, node, now, delta_now):
     A SAP without a trace (l' = 0) has nothing pending, so its delta and trial are left
     as they are; they are set when a trace starts (GU line 8).
     """
-    scaled_trace = F[F_SCALED_TRACE, node]
+    scaled_trace = F[node, F_SCALED_TRACE]
     if scaled_trace != 0.0:
-        last = I[I_TRIAL, node]
+        last = np.int64(F[node, F_TRIAL])
         delta_then = delta_now if last == now else G[delta_slot(last)]  # Delta_M, M = trial
         # LU line 1: Q(s, a) += alpha_k(s, a) (Delta_M - delta(s, a)) l'(s, a)
-        Q[node] += F[F_ALPHA, node] * (delta_then - F[F_DELTA, node]) * scaled_trace
+        Q[node] += F[node, F_ALPHA] * (delta_then - F[node, F_DELTA]) * scaled_trace
         if last != now:  # multi-trial: the old trial's trace ended with it
-            F[F_SCALED_TRACE, node] = 0.0
-            I[I_TRIAL, node] = now
-        F[F_DELTA, node] = delta_now  # LU line 2: delta(s, a) <- Delta
+            F[node, F_SCALED_TRACE] = 0.0
+            F[node, F_TRIAL] = now
+        F[node, F_DELTA] = delta_now  # LU line 2: delta(s, a) <- Delta
 
 
 @njit(cache=True, inline="always")
@@ -85,8 +88,8 @@ def local_update_now(Q, F, I, G, C, node):
 @njit(cache=True, inline="always")
 def start_trace(F, I, G, C, node):
     """A trace starting from 0 collects from the Delta of now on."""
-    F[F_DELTA, node] = G[delta_slot(C[C_TRIAL])]
-    I[I_TRIAL, node] = C[C_TRIAL]
+    F[node, F_DELTA] = G[delta_slot(C[C_TRIAL])]
+    F[node, F_TRIAL] = C[C_TRIAL]
 
 
 @njit(cache=True, inline="always")
@@ -114,9 +117,9 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     G[G_PHI] = phi
     G[delta_slot(C[C_TRIAL])] += e * phi  # GU line 5: Delta += e_t phi_t
     local_update_now(Q, F, I, G, C, current)  # GU line 6: Local Update(s_t, a_t)
-    I[I_VISITS, current] += 1
-    F[F_ALPHA, current] = learning_rate(G[G_ALPHA0], G[G_BETA], I[I_VISITS, current])
-    Q[current] += F[F_ALPHA, current] * e_prime  # GU line 7: Q(s_t, a_t) += alpha_k e'_t
+    I[current, I_VISITS] += 1
+    F[current, F_ALPHA] = learning_rate(G[G_ALPHA0], G[G_BETA], I[current, I_VISITS])
+    Q[current] += F[current, F_ALPHA] * e_prime  # GU line 7: Q(s_t, a_t) += alpha_k e'_t
     C[C_UPDATES] += 2  # lines 6 and 7 (prepare counted line 1)
     if C[C_REPLACING]:
         # GU line 8, replacing: l'(s_t, .) <- 0, l'(s_t, a_t) <- 1/phi_t; first let the other
@@ -124,14 +127,14 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
         for b in range(n_actions):
             if b != a:
                 local_update_now(Q, F, I, G, C, s * n_actions + b)
-            F[F_SCALED_TRACE, s * n_actions + b] = 0.0
+            F[s * n_actions + b, F_SCALED_TRACE] = 0.0
         C[C_UPDATES] += n_actions - 1
         start_trace(F, I, G, C, current)
-        F[F_SCALED_TRACE, current] = 1.0 / phi
+        F[current, F_SCALED_TRACE] = 1.0 / phi
     else:
-        if F[F_SCALED_TRACE, current] == 0.0:
+        if F[current, F_SCALED_TRACE] == 0.0:
             start_trace(F, I, G, C, current)
-        F[F_SCALED_TRACE, current] += 1.0 / phi  # GU line 8: l'(s_t, a_t) += 1/phi_t
+        F[current, F_SCALED_TRACE] += 1.0 / phi  # GU line 8: l'(s_t, a_t) += 1/phi_t
     if not H[H_MEMBER, current]:  # addendum: (s_t, a_t) joins H, by its own flag (trap 4)
         history_insert(H, current)
     if phi < G[G_THRESHOLD]:  # addendum: phi_t < epsilon_m (trap 1: not 1e-16)
@@ -153,11 +156,11 @@ def rescale(Q, F, I, H, G, C):
         following = H[H_NEXT, node]
         local_update_now(Q, F, I, G, C, node)  # Local Update(s, a)
         C[C_UPDATES] += 1
-        F[F_SCALED_TRACE, node] *= phi  # l'(s, a) <- l'(s, a) phi
-        if F[F_SCALED_TRACE, node] <= floor:  # a negligible trace leaves H
-            F[F_SCALED_TRACE, node] = 0.0
+        F[node, F_SCALED_TRACE] *= phi  # l'(s, a) <- l'(s, a) phi
+        if F[node, F_SCALED_TRACE] <= floor:  # a negligible trace leaves H
+            F[node, F_SCALED_TRACE] = 0.0
             history_remove(H, node)
-        F[F_DELTA, node] = 0.0  # delta(s, a) <- 0
+        F[node, F_DELTA] = 0.0  # delta(s, a) <- 0
         node = following
     G[delta_slot(C[C_TRIAL])] = 0.0  # Delta <- 0
     G[G_PHI] = 1.0  # phi <- 1

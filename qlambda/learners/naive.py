@@ -27,23 +27,23 @@ def prepare(Q, F, I, H, G, C, s):
 def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     n_actions = C[C_ACTIONS]
     node = s * n_actions + a
-    I[I_VISITS, node] += 1
-    alpha = learning_rate(G[G_ALPHA0], G[G_BETA], I[I_VISITS, node])
+    I[node, I_VISITS] += 1
+    alpha = learning_rate(G[G_ALPHA0], G[G_BETA], I[node, I_VISITS])
     target = r if terminal else r + G[G_GAMMA] * max_value(Q, s_next, n_actions)
     e_prime = target - Q[node]
     e = target - max_value(Q, s, n_actions)
     for n in range(Q.shape[0]):
-        F[F_TRACE, n] *= G[G_GAMMA_LAMBDA]  # every trace decays ...
-        Q[n] += alpha * e * F[F_TRACE, n]  # ... and every traced SAP moves by alpha e_t l
+        F[n, F_TRACE] *= G[G_GAMMA_LAMBDA]  # every trace decays ...
+        Q[n] += alpha * e * F[n, F_TRACE]  # ... and every traced SAP moves by alpha e_t l
     Q[node] += alpha * e_prime  # the current SAP also gets its one-step error
     if C[C_REPLACING]:
         for b in range(n_actions):
-            F[F_TRACE, s * n_actions + b] = 0.0
-        F[F_TRACE, node] = 1.0
+            F[s * n_actions + b, F_TRACE] = 0.0
+        F[node, F_TRACE] = 1.0
     else:
-        F[F_TRACE, node] += 1.0
+        F[node, F_TRACE] += 1.0
     if terminal:
-        F[F_TRACE, :] = 0.0
+        F[:, F_TRACE] = 0.0
     C[C_UPDATES] += Q.shape[0] + 1
 
 

@@ -37,7 +37,7 @@ def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, cutoff, replacin
     st = _layout(n_states, n_actions, float_fields=2, int_fields=1,
                  floats=[gamma, gamma * lam, cutoff, alpha0, beta],
                  ints=[int(replacing), int(pw_rate == "own")])
-    st[1][F_ALPHA, :] = alpha0
+    st[1][:, F_ALPHA] = alpha0
     return st
 
 
@@ -50,9 +50,9 @@ def prepare(Q, F, I, H, G, C, s):
 def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     n_actions = C[C_ACTIONS]
     current = s * n_actions + a
-    I[I_VISITS, current] += 1
-    alpha = learning_rate(G[G_ALPHA0], G[G_BETA], I[I_VISITS, current])
-    F[F_ALPHA, current] = alpha
+    I[current, I_VISITS] += 1
+    alpha = learning_rate(G[G_ALPHA0], G[G_BETA], I[current, I_VISITS])
+    F[current, F_ALPHA] = alpha
     own_rate = C[C_OWN_RATE] != 0
     # PW line 1: e'_t = r_t + gamma V(s_{t+1}) - Q(s_t, a_t); e_t = r_t + gamma V(s_{t+1}) - V(s_t)
     target = r if terminal else r + G[G_GAMMA] * max_value(Q, s_next, n_actions)
@@ -65,10 +65,10 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     touched = 0
     while node != head:
         following = H[H_NEXT, node]
-        F[F_TRACE, node] *= gamma_lambda
-        Q[node] += (F[F_ALPHA, node] if own_rate else alpha) * e * F[F_TRACE, node]
-        if F[F_TRACE, node] < cutoff:
-            F[F_TRACE, node] = 0.0
+        F[node, F_TRACE] *= gamma_lambda
+        Q[node] += (F[node, F_ALPHA] if own_rate else alpha) * e * F[node, F_TRACE]
+        if F[node, F_TRACE] < cutoff:
+            F[node, F_TRACE] = 0.0
             history_remove(H, node)  # visited(s, a) <- 0
         touched += 1
         node = following
@@ -77,10 +77,10 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     # PW line 4: l(s_t, a_t) += 1 (accumulating); replacing: l(s_t, .) <- 0, l(s_t, a_t) <- 1
     if C[C_REPLACING]:
         for b in range(n_actions):
-            F[F_TRACE, s * n_actions + b] = 0.0
-        F[F_TRACE, current] = 1.0
+            F[s * n_actions + b, F_TRACE] = 0.0
+        F[current, F_TRACE] = 1.0
     else:
-        F[F_TRACE, current] += 1.0
+        F[current, F_TRACE] += 1.0
     # PW line 5: if visited(s_t, a_t) = 0: visited(s_t, a_t) <- 1, insert (s_t, a_t) into H
     if not H[H_MEMBER, current]:
         history_insert(H, current)
@@ -95,7 +95,7 @@ def end_trial(F, H):
     head = H.shape[1] - 1
     node = H[H_NEXT, head]
     while node != head:
-        F[F_TRACE, node] = 0.0
+        F[node, F_TRACE] = 0.0
         node = H[H_NEXT, node]
     history_clear(H)
 

@@ -24,8 +24,8 @@ def prepare(Q, F, I, H, G, C, s):
 def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     n_actions = C[C_ACTIONS]
     node = s * n_actions + a
-    I[I_VISITS, node] += 1
-    alpha = learning_rate(G[G_ALPHA0], G[G_BETA], I[I_VISITS, node])
+    I[node, I_VISITS] += 1
+    alpha = learning_rate(G[G_ALPHA0], G[G_BETA], I[node, I_VISITS])
     target = r if terminal else r + G[G_GAMMA] * max_value(Q, s_next, n_actions)
     Q[node] += alpha * (target - Q[node])  # e'_t = r + gamma V(s_{t+1}) - Q(s_t, a_t)
     C[C_UPDATES] += 1
