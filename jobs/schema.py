@@ -30,6 +30,7 @@ P_RUNS = "runs"  # param: how many grid points the sweep has
 # --- params of a child run ----------------------------------------------------------
 POINT_PARAMS = (
     "algorithm", "lam", "beta", "gamma", "alpha0", "cutoff", "rescale_threshold", "trace",
+    "trace_floor", "pw_rate",
     "maze_index", "maze_seed", "maze_size", "maze_blocked", "shortest_path",
     "steps", "seed", "monitor_every", "final_window",
 )

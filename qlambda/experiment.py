@@ -2,8 +2,7 @@
 linearly over the run, -1 per step, a goal reward and a reset to the start at the goal,
 reward monitored every 10,000 steps.
 
-One compiled loop serves every learner: the learner's compiled ``prepare`` and ``update``
-are arguments of ``run_block``, so numba builds (and caches) one specialised kernel per kind.
+One compiled loop (qlambda/loop.py) serves every learner.
 The run is cut into blocks at every monitoring point (and at the start of the final window),
 so the CPU time of each block is measured around a compiled call: JIT time is never in it.
 """
@@ -13,7 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from . import learners, rng, validate
+from . import learners, loop, rng, validate
 from .maze import Maze
 
 RESULTS_VERSION = 1  # bump when a result's meaning changes: the table refuses to mix versions
@@ -121,7 +120,7 @@ def run_learner(learner: learners.Learner, maze: Maze, schedule: Schedule) -> Ru
     """The whole-run loop: compiled blocks, timed one by one with the thread's CPU clock
     (a Ray actor's other threads must not count)."""
     kernel = learner.kernel
-    warm_up_kernel(kernel)
+    warm_up()
     state_rng = rng.make_rng(schedule.seed)
     n_blocks = -(-schedule.steps // schedule.monitor_every)
     curve = np.zeros(n_blocks)
@@ -131,8 +130,8 @@ def run_learner(learner: learners.Learner, maze: Maze, schedule: Schedule) -> Ru
     s = maze.start_state
     for begin, length in schedule.chunks():
         cpu0 = time.thread_time()
-        reward, reached, s = kernel.run_block(
-            learner.state, maze.next_state, maze.start_state,
+        reward, reached, s = loop.run_block(
+            kernel.KIND, learner.state, maze.next_state, maze.start_state,
             maze.goal_state, state_rng, begin, length, schedule.steps, schedule.p_max_start,
             schedule.p_max_end, schedule.step_reward, schedule.goal_reward, schedule.episodic, s)
         block = begin // schedule.monitor_every
@@ -147,26 +146,22 @@ def run_learner(learner: learners.Learner, maze: Maze, schedule: Schedule) -> Ru
                      float(cpu_curve.sum()), learner.updates, goals, schedule.steps)
 
 
-_WARM: set = set()
+_warm = False
 
 
-def warm_up_kernel(kernel) -> None:
-    """Compile (or load from numba's cache) this kind's kernels on a throwaway 4x4 maze."""
-    if kernel.__name__ in _WARM:
+def warm_up() -> None:
+    """Compile (or load from numba's on-disk cache) the kernels once in this process, on a
+    throwaway 4x4 maze, so that no run's CPU time includes compilation."""
+    global _warm
+    if _warm:
         return
     from .maze import generate_maze
 
     tiny = generate_maze(0, size=4, blocked=0.0)
-    name = kernel.__name__.rsplit(".", 1)[-1]
-    warm = learners.make_learner(name, tiny.n_states, tiny.n_actions, gamma=0.9, lam=0.5)
-    warm.kernel.run_block(warm.state, tiny.next_state,
-              tiny.start_state, tiny.goal_state, rng.make_rng(0), 0, 100, 100, 0.5, 1.0,
-              -1.0, 10.0, True, tiny.start_state)
-    warm.q_table()
-    _WARM.add(kernel.__name__)
-
-
-def warm_up() -> None:
-    """Compile or load every learner's kernels once in this process (before timing runs)."""
-    for kernel in learners.KINDS.values():
-        warm_up_kernel(kernel)
+    for name in learners.KINDS:
+        warm = learners.make_learner(name, tiny.n_states, tiny.n_actions, gamma=0.9, lam=0.5)
+        loop.run_block(warm.kernel.KIND, warm.state, tiny.next_state, tiny.start_state,
+                       tiny.goal_state, rng.make_rng(0), 0, 100, 100, 0.5, 1.0, -1.0, 10.0,
+                       True, tiny.start_state)
+        warm.q_table()
+    _warm = True

@@ -1,15 +1,18 @@
-"""The compiled loops shared by every learner: max-random action selection and the paper's
-whole-run loop, specialised per learner kind by closing over its compiled prepare/update.
+"""The compiled loops shared by every learner: max-random action selection, the paper's
+whole-run loop and a replay of recorded experience.
 
-Each learner module builds its kernels with ``compile_run_block(prepare, update)`` at import;
-numba inlines the learner into the loop (``inline="always"`` throughout: a call that is not
-inlined costs more than a whole Q-learning step) and caches each specialisation on disk.
+Every learner has the same six state arrays (learners/common.py), so one kernel holds all
+four, chosen by ``kind`` (a branch that is perfectly predicted). Everything in the step is
+inlined (``inline="always"``: a call that is not inlined costs more than a whole Q-learning
+step) and the kernels run without reference counting (``_nrt=False``: they allocate
+nothing), each compiled once and cached on disk.
 """
 
 import numpy as np
 from numba import njit
 
 from . import rng
+from .learners import fast, naive, pw, q
 
 
 @njit(cache=True, inline="always")
@@ -50,49 +53,60 @@ def max_random_action(Q, s, n_actions, p_max, state_rng):
     return greedy_action(Q, s, n_actions, u)
 
 
-def compile_run_block(prepare, update):
-    """The whole-run loop specialised to one learner kind."""
-
-    @njit(cache=True, _nrt=False, error_model="numpy")
-    def run_block(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
-                  p_start, p_end, step_reward, goal_reward, episodic, s):
-        """Run steps [t_begin, t_begin + n_steps) from state s; return (reward, goals, s)."""
-        Q, F, I, H, G, C = st
-        n_actions = next_state.shape[1]
-        reward = 0.0
-        goals = 0
-        slope = (p_end - p_start) / total_steps
-        for t in range(t_begin, t_begin + n_steps):
-            prepare(Q, F, I, H, G, C, s)  # Fast Q(lambda): Local Update Q(s, .) first
-            a = max_random_action(Q, s, n_actions, p_start + slope * t, state_rng)
-            s_next = next_state[s, a]
-            if s_next == goal:
-                reward += goal_reward
-                goals += 1
-                if episodic:  # the trial ends: no bootstrap from G, traces reset
-                    update(Q, F, I, H, G, C, s, a, goal_reward, s_next, True)
-                else:  # one endless trial: G leads back to S like any other move
-                    update(Q, F, I, H, G, C, s, a, goal_reward, start, False)
-                s = start
-            else:
-                reward += step_reward
-                update(Q, F, I, H, G, C, s, a, step_reward, s_next, False)
-                s = s_next
-        return reward, goals, s
-
-    return run_block
+@njit(cache=True, inline="always")
+def prepare(kind, Q, F, I, H, G, C, s):
+    """The learner's work before an action is selected in s (Fast Q(lambda)'s Local Updates)."""
+    if kind == fast.KIND:
+        fast.prepare(Q, F, I, H, G, C, s)
 
 
-def compile_replay(prepare, update):
-    """A kernel feeding a recorded experience sequence to a learner, exactly as
-    Learner.update does one experience at a time."""
+@njit(cache=True, inline="always")
+def update(kind, Q, F, I, H, G, C, s, a, r, s_next, terminal):
+    """One learning step of the learner `kind`."""
+    if kind == q.KIND:
+        q.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
+    elif kind == fast.KIND:
+        fast.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
+    elif kind == pw.KIND:
+        pw.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
+    else:
+        naive.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
 
-    @njit(cache=True, _nrt=False, error_model="numpy")
-    def replay(st, states, actions, rewards, next_states, terminals):
-        Q, F, I, H, G, C = st
-        for i in range(states.shape[0]):
-            prepare(Q, F, I, H, G, C, states[i])
-            update(Q, F, I, H, G, C, states[i], actions[i], rewards[i], next_states[i],
-                   terminals[i])
 
-    return replay
+@njit(cache=True, _nrt=False, error_model="numpy")
+def run_block(kind, st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
+              p_start, p_end, step_reward, goal_reward, episodic, s):
+    """Run steps [t_begin, t_begin + n_steps) from state s; return (reward, goals, s)."""
+    Q, F, I, H, G, C = st
+    n_actions = next_state.shape[1]
+    reward = 0.0
+    goals = 0
+    slope = (p_end - p_start) / total_steps
+    for t in range(t_begin, t_begin + n_steps):
+        prepare(kind, Q, F, I, H, G, C, s)  # Fast Q(lambda): Local Update Q(s, .) first
+        a = max_random_action(Q, s, n_actions, p_start + slope * t, state_rng)
+        s_next = next_state[s, a]
+        if s_next == goal:
+            reward += goal_reward
+            goals += 1
+            if episodic:  # the trial ends: no bootstrap from G, traces reset
+                update(kind, Q, F, I, H, G, C, s, a, goal_reward, s_next, True)
+            else:  # one endless trial: G leads back to S like any other move
+                update(kind, Q, F, I, H, G, C, s, a, goal_reward, start, False)
+            s = start
+        else:
+            reward += step_reward
+            update(kind, Q, F, I, H, G, C, s, a, step_reward, s_next, False)
+            s = s_next
+    return reward, goals, s
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def replay(kind, st, states, actions, rewards, next_states, terminals):
+    """Feed a recorded experience sequence to a learner, exactly as Learner.update does one
+    experience at a time."""
+    Q, F, I, H, G, C = st
+    for i in range(states.shape[0]):
+        prepare(kind, Q, F, I, H, G, C, states[i])
+        update(kind, Q, F, I, H, G, C, states[i], actions[i], rewards[i], next_states[i],
+               terminals[i])

@@ -3,6 +3,7 @@
 import numpy as np
 
 import qlambda
+from qlambda import loop
 
 
 def random_mdp_experience(n_states, n_actions, steps, seed, p_terminal=0.05):
@@ -43,7 +44,7 @@ def maze_experience(maze, steps, seed, goal_reward=1000.0):
 def replay(name, n_states, n_actions, experience, **params):
     """Q-table of learner `name` after the compiled replay of `experience`."""
     learner = qlambda.make_learner(name, n_states, n_actions, **params)
-    learner.kernel.replay(learner.state, *experience)
+    loop.replay(learner.kernel.KIND, learner.state, *experience)
     return learner.q_table()
 
 

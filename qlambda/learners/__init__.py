@@ -36,9 +36,13 @@ def learner_options(name, *, gamma, lam=0.0, beta=0.0, alpha0=1.0, trace="accumu
                 pw_rate=pw_rate)
 
 
+NEGLIGIBLE_GAMMA_LAMBDA = 1e-150  # below it traces vanish next to any double (and 1/phi overflows)
+
+
 def kernel_module(name: str, gamma: float, lam: float) -> ModuleType:
-    """The module that does the work: Fast Q(lambda) with gamma lambda = 0 is Q-learning."""
-    if name == "fast" and gamma * lam == 0.0:
+    """The module that does the work: Fast Q(lambda) with gamma lambda = 0 is Q-learning (the
+    paper's rule), and so is a gamma lambda too small for phi's reciprocal to exist."""
+    if name == "fast" and gamma * lam < NEGLIGIBLE_GAMMA_LAMBDA:
         return q
     return KINDS[name]
 

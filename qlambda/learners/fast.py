@@ -21,7 +21,6 @@ reused, so no SAP can refer to an overwritten Delta.
 import numpy as np
 from numba import njit
 
-from ..loop import compile_replay, compile_run_block
 from .common import (
     C_ACTIONS,
     C_UPDATES,
@@ -33,6 +32,8 @@ from .common import (
     max_value,
 )
 from .common import new_state as _layout
+
+KIND = 2  # this learner's branch in qlambda.loop's kernels
 
 TRIAL_RING = 1024
 DEFAULT_RESCALE_THRESHOLD = 1e-6
@@ -185,6 +186,3 @@ def settle(Q, F, I, H, G, C):
     for node in range(Q.shape[0]):
         local_update_now(Q, F, I, G, C, node)
 
-
-run_block = compile_run_block(prepare, update)
-replay = compile_replay(prepare, update)

@@ -3,9 +3,10 @@ is touched every step, O(|S||A|) a step. The reference the exactness tests compa
 
 from numba import njit
 
-from ..loop import compile_replay, compile_run_block
 from .common import C_ACTIONS, C_UPDATES, learning_rate, max_value
 from .common import new_state as _layout
+
+KIND = 3  # this learner's branch in qlambda.loop's kernels
 
 F_TRACE = 0
 I_VISITS = 0
@@ -51,6 +52,3 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
 def settle(Q, F, I, H, G, C):
     """Nothing is postponed."""
 
-
-run_block = compile_run_block(prepare, update)
-replay = compile_replay(prepare, update)

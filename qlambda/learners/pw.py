@@ -11,7 +11,6 @@ Fast Q(lambda) does (NOTES.md, trap 2). With beta = 0 the two are the same.
 
 from numba import njit
 
-from ..loop import compile_replay, compile_run_block
 from .common import (
     C_ACTIONS,
     C_UPDATES,
@@ -24,6 +23,8 @@ from .common import (
     max_value,
 )
 from .common import new_state as _layout
+
+KIND = 1  # this learner's branch in qlambda.loop's kernels
 
 F_TRACE, F_ALPHA = 0, 1  # l(s, a); alpha_k(s, a) of its latest occurrence (rate="own")
 I_VISITS = 0
@@ -104,6 +105,3 @@ def end_trial(F, H):
 def settle(Q, F, I, H, G, C):
     """Nothing is postponed."""
 
-
-run_block = compile_run_block(prepare, update)
-replay = compile_replay(prepare, update)

@@ -2,9 +2,10 @@
 
 from numba import njit
 
-from ..loop import compile_replay, compile_run_block
 from .common import C_ACTIONS, C_UPDATES, learning_rate, max_value
 from .common import new_state as _layout
+
+KIND = 0  # this learner's branch in qlambda.loop's kernels
 
 I_VISITS = 0  # k of alpha_k per SAP
 G_GAMMA, G_ALPHA0, G_BETA = 0, 1, 2
@@ -35,6 +36,3 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
 def settle(Q, F, I, H, G, C):
     """Nothing to apply."""
 
-
-run_block = compile_run_block(prepare, update)
-replay = compile_replay(prepare, update)

@@ -1,0 +1,72 @@
+"""Time the default sweep end to end: ``python -m jobs.bench_sweep [overrides...]``.
+
+Runs ``python -m jobs.sweep`` exactly as a user would (default: the full Table 1, 220 runs of
+5M steps, local Ray, SQLite store, the Table 1 report at the end) in a fresh temporary
+directory, and prints the wall time of the whole command and where it went, from the
+numbers the sweep records on its parent run. Target: under 3 minutes on a 2-core laptop.
+Run it on a quiet machine; ``--keep DIR`` keeps the store for a look in the MLflow UI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from jobs import schema
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m jobs.bench_sweep", description=__doc__)
+    parser.add_argument("--keep", metavar="DIR", help="run in DIR and keep the store there")
+    parser.add_argument("overrides", nargs="*", help="passed to jobs.sweep (default: none)")
+    return parser.parse_args(argv)
+
+
+def parent_numbers(store: Path) -> dict[str, float]:
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{store / 'mlflow.db'}")
+    exp = client.get_experiment_by_name(schema.DEFAULT_EXPERIMENT)
+    runs = client.search_runs([exp.experiment_id], f"tags.`{schema.TAG_ROLE}` = "
+                              f"'{schema.ROLE_SWEEP}'", order_by=["attributes.start_time DESC"],
+                              max_results=1)
+    return dict(runs[0].data.metrics) | {"params": runs[0].data.params} if runs else {}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    workdir = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="qlambda-bench-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", "jobs.sweep", *args.overrides]
+    print(f"bench: {' '.join(cmd[1:])} in {workdir} on {os.cpu_count()} cores", flush=True)
+    started = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=workdir, stdout=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - started
+    sys.stdout.write(proc.stdout[-3000:])
+    if proc.returncode != 0:
+        print(f"bench: the sweep exited {proc.returncode} after {wall:.1f} s", file=sys.stderr)
+        return proc.returncode
+    n = parent_numbers(workdir / schema.DEFAULT_STORE_DIR)
+    params = n.pop("params", {})
+    sweep_wall = n.get("wall_time_s", float("nan"))
+    print(f"\nbench: wall time of `python -m jobs.sweep {' '.join(args.overrides)}`: "
+          f"{wall:.1f} s ({wall / 60:.2f} min) for {params.get('runs', '?')} runs "
+          f"({n.get('runs_finished', 0):.0f} finished, {n.get('runs_skipped', 0):.0f} skipped)")
+    print(f"bench:   sweep (plan .. parent run ended): {sweep_wall:.1f} s, of which Ray start "
+          f"{n.get('ray_start_s', 0):.1f} s, first warm worker "
+          f"{n.get('workers_ready_s', 0):.1f} s, "
+          f"MLflow writes {n.get('tracking_write_s', 0):.1f} s")
+    print(f"bench:   CPU of the runs themselves: {n.get('runs_cpu_s', 0):.1f} s over "
+          f"{params.get('workers', '?')} workers")
+    print(f"bench:   startup + imports + Table 1 report: {wall - sweep_wall:.1f} s")
+    print(f"bench: target < 180 s: {'MET' if wall < 180 else 'MISSED'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""Figure 2 of the paper: the worst-case number of Q-value updates per time step.
+
+Worst case = every SAP occurs once. We drive the real learners (``qlambda.make_learner``)
+with such a stream: state t is visited at step t only, moves to the fresh state t + 1 with
+reward -1, never terminal, and the action cycles through |A| = 5 actions. The count of a
+step is the increase of the learner's ``updates`` counter over its ``update`` call (which
+also brings Q(s_t, .) up to date, the Local Updates of action selection).
+
+The paper's expectations: PW touches every SAP of its history list, |H| + 1 updates, and
+|H| rises by one per step until the oldest trace (γλ)^k falls below ε, i.e. toward
+log ε / log γλ. Fast Q(λ) costs about 2|A| + 3 on average: |A| Local Updates for action
+selection in s_t, |A| for V(s_{t+1}), the chosen SAP, and about 2 for the occasional
+rescaling sweeps (each SAP is swept about twice before its trace falls below ε_m), whose
+spikes the average hardly feels. Our counter counts the chosen SAP twice (its Local Update
+and line 7 of Global Update), so it reads 2|A| + 4 where the paper says 2|A| + 3.
+As in the paper, ε_m = ε = 1e-6 and a SAP leaves H once its trace falls below ε_m
+(``trace_floor`` = ε; the core's default keeps traces one rescale longer, for exactness).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+LAMBDAS = (0.7, 0.9, 0.99)
+N_ACTIONS = 5
+EPSILON = 1e-6  # the paper's accuracy for Figure 2: PW's cutoff and Fast Q(λ)'s ε_m
+GAMMA = 0.99  # the maze experiment's discount (NOTES.md §3); Figure 2's is not legible
+STEPS = 1500  # long enough for PW Q(0.99) (plateau near 687 steps) and a few Fast sweeps
+
+
+@dataclass(frozen=True)
+class Counts:
+    algorithm: str
+    lam: float
+    per_step: np.ndarray  # Q-value updates at each step
+
+    @property
+    def mean(self) -> float:
+        return float(self.per_step.mean())
+
+
+def pw_plateau(lam: float, gamma: float = GAMMA, epsilon: float = EPSILON) -> float:
+    """log ε / log γλ: how many steps a trace of PW lives, the limit of |H|."""
+    return math.log(epsilon) / math.log(gamma * lam)
+
+
+def fast_average(n_actions: int = N_ACTIONS) -> int:
+    """The paper's average cost of Fast Q(λ): 2|A| + 3 updates per step."""
+    return 2 * n_actions + 3
+
+
+def count_updates(algorithm: str, lam: float, *, steps: int = STEPS,
+                  n_actions: int = N_ACTIONS, gamma: float = GAMMA,
+                  epsilon: float = EPSILON) -> Counts:
+    """Updates per step of the real learner on a never-repeating experience stream."""
+    import qlambda  # the core is imported only when Figure 2 is drawn
+
+    learner = qlambda.make_learner(algorithm, steps + 1, n_actions, gamma=gamma, lam=lam,
+                                   cutoff=epsilon, rescale_threshold=epsilon,
+                                   trace_floor=epsilon)
+    per_step = np.zeros(steps, dtype=np.int64)
+    for t in range(steps):
+        before = learner.updates
+        learner.update(t, t % n_actions, -1.0, t + 1, False)
+        per_step[t] = learner.updates - before
+    return Counts(algorithm, lam, per_step)
+
+
+def worst_case(lambdas=LAMBDAS, *, steps: int = STEPS, n_actions: int = N_ACTIONS,
+               gamma: float = GAMMA, epsilon: float = EPSILON) -> list[Counts]:
+    """PW and Fast Q(λ) at each λ: the data of Figure 2."""
+    return [count_updates(algorithm, lam, steps=steps, n_actions=n_actions, gamma=gamma,
+                          epsilon=epsilon)
+            for algorithm in ("pw", "fast") for lam in lambdas]

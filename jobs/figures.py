@@ -1,0 +1,178 @@
+"""The report's figures as PNG bytes: Figures 4A, 4B and 2 of the paper, and two views of
+Table 1 for the claims.
+
+Figures are drawn on ``matplotlib.figure.Figure`` with the Agg canvas, never through
+pyplot, so drawing needs no display and touches no global matplotlib state.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.ticker import EngFormatter
+
+from jobs.claims import OPTIMUM_SHARE
+from jobs.figure2 import Counts, fast_average, pw_plateau
+from jobs.stats import MeanCurve, Row
+
+# The systems the paper drew in Figure 4 (NOTES.md §3).
+PAPER_FIG4A = ("Q-learning", "Fast Q(0.5)", "Fast Q(0.7)", "Fast Q(0.95)")
+PAPER_FIG4B = ("Q-learning", "Fast Q(0.7)", "Fast Q(0.9)", "Fast Q(0.99)",
+               "PW Q(0.7)", "PW Q(0.9)", "PW Q(0.99)")
+MAX_LINES = 7  # more rows than this: draw the paper's choice of systems instead of all
+DPI = 110
+ALGORITHM_COLORMAP = {"fast": "Blues", "pw": "Oranges", "naive": "Greens"}
+
+
+def _png(fig: Figure) -> bytes:
+    FigureCanvasAgg(fig)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=DPI)
+    return buffer.getvalue()
+
+
+def palette(rows: Sequence[Row]) -> dict[str, tuple]:
+    """Q-learning black; Fast Q(λ) blues, PW oranges, darker for larger λ: shades spread
+    evenly over the rows of each algorithm, so neighbouring λs stay distinguishable."""
+    from matplotlib import colormaps
+
+    colors: dict[str, tuple] = {}
+    for algorithm in {r.algorithm for r in rows}:
+        group = sorted((r for r in rows if r.algorithm == algorithm),
+                       key=lambda r: (r.lam, r.system))
+        if algorithm == "q":
+            colors.update({r.system: (0.0, 0.0, 0.0, 1.0) for r in group})
+            continue
+        cmap = colormaps[ALGORITHM_COLORMAP.get(algorithm, "Purples")]
+        for i, row in enumerate(group):
+            shade = 0.75 if len(group) == 1 else 0.45 + 0.5 * i / (len(group) - 1)
+            colors[row.system] = cmap(shade)
+    return colors
+
+
+def figure_rows(rows: Sequence[Row], paper_choice: Sequence[str]) -> list[Row]:
+    """All rows, or where there are too many to read, the paper's choice among them."""
+    if len(rows) <= MAX_LINES:
+        return list(rows)
+    chosen = [r for r in rows if r.system in paper_choice]
+    return chosen if len(chosen) >= 2 else list(rows[:MAX_LINES])
+
+
+def _curve_figure(rows: Sequence[Row], curves: Mapping[str, MeanCurve], paper_choice,
+                  title: str, ylabel: str) -> bytes:
+    fig = Figure(figsize=(8, 5), layout="constrained")
+    ax = fig.add_subplot()
+    drawn = 0
+    chosen = figure_rows([r for r in rows if r.system in curves], paper_choice)
+    colors = palette(chosen)
+    for row in chosen:
+        curve = curves[row.system]
+        ax.plot(curve.steps, curve.mean, color=colors[row.system], lw=1.6,
+                ls="--" if row.algorithm == "pw" else "-", label=f"{row.system} (n={curve.n})")
+        if curve.n > 1:
+            ax.fill_between(curve.steps, curve.mean - curve.std, curve.mean + curve.std,
+                            color=colors[row.system], alpha=0.15, lw=0)
+        drawn += 1
+    if not drawn:
+        ax.text(0.5, 0.5, "no curves were recorded", ha="center", va="center",
+                transform=ax.transAxes)
+    ax.set_title(title)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(ylabel)
+    ax.xaxis.set_major_formatter(EngFormatter())
+    ax.grid(alpha=0.3)
+    if drawn:
+        ax.legend(fontsize=8, loc="best")
+    return _png(fig)
+
+
+def figure_4a(rows: Sequence[Row], curves: Mapping[str, MeanCurve]) -> bytes:
+    """Learning curves: reward per monitoring block, mean ± std across mazes (and seeds)."""
+    return _curve_figure(rows, curves, PAPER_FIG4A,
+                         "Figure 4A: learning curves (mean ± std over runs)",
+                         "reward per monitoring block")
+
+
+def figure_4b(rows: Sequence[Row], curves: Mapping[str, MeanCurve]) -> bytes:
+    """CPU time against steps, mean ± std across mazes (and seeds)."""
+    return _curve_figure(rows, curves, PAPER_FIG4B,
+                         "Figure 4B: CPU time (mean ± std over runs)",
+                         "CPU seconds of the learning loop")
+
+
+def figure_2(counts: Sequence[Counts]) -> bytes:
+    """Worst-case Q-value updates per step of PW and Fast Q(λ), with the paper's bounds."""
+    lambdas = sorted({c.lam for c in counts})
+    fig = Figure(figsize=(8, 2.6 * len(lambdas) + 0.6), layout="constrained")
+    axes = fig.subplots(len(lambdas), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, lam in zip(axes, lambdas, strict=True):
+        for c in (c for c in counts if c.lam == lam):
+            steps = np.arange(1, c.per_step.size + 1)
+            style = {"pw": ("tab:orange", "PW"), "fast": ("tab:blue", "Fast Q(λ)")}
+            tint, name = style.get(c.algorithm, ("tab:green", c.algorithm))
+            ax.plot(steps, c.per_step, color=tint, lw=1,
+                    label=f"{name}: mean {c.mean:.1f} updates/step")
+        ax.axhline(pw_plateau(lam) + 1, color="tab:orange", ls=":", lw=1,
+                   label="log ε / log γλ + 1")
+        ax.axhline(fast_average(), color="tab:blue", ls=":", lw=1, label="2|A| + 3")
+        ax.set_yscale("log")
+        ax.set_ylabel("updates per step")
+        ax.set_title(f"λ = {lam:g}", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    axes[-1].set_xlabel("time step (every SAP occurs once)")
+    fig.suptitle("Figure 2: worst-case Q-value updates per time step (|A| = 5, ε = 1e-6)")
+    return _png(fig)
+
+
+def _by_lambda_panel(ax, rows: Sequence[Row], metric: str, ylabel: str):
+    line_colors = {"fast": "tab:blue", "pw": "tab:orange", "naive": "tab:green"}
+    for algorithm, marker in (("fast", "o"), ("pw", "s"), ("naive", "^")):
+        group = sorted((r for r in rows if r.algorithm == algorithm), key=lambda r: r.lam)
+        if not group:
+            continue
+        stats = [getattr(r, metric) for r in group]
+        ax.errorbar([r.lam for r in group], [s.mean for s in stats],
+                    yerr=[0.0 if np.isnan(s.std) else s.std for s in stats],
+                    marker=marker, capsize=3, color=line_colors[algorithm],
+                    label={"fast": "Fast Q(λ)", "pw": "PW Q(λ)"}.get(algorithm, algorithm))
+    q = next((r for r in rows if r.algorithm == "q"), None)
+    if q is not None:
+        ax.axhline(getattr(q, metric).mean, color="black", lw=1, label="Q-learning")
+    ax.set_xlabel("λ")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+
+
+def cpu_by_lambda(rows: Sequence[Row]) -> bytes:
+    """Mean CPU time against λ (claims 1 to 4)."""
+    fig = Figure(figsize=(7, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    _by_lambda_panel(ax, rows, "cpu", "CPU seconds per run (mean ± std)")
+    ax.set_ylim(bottom=0)
+    ax.set_title("CPU time against λ")
+    ax.legend(fontsize=8)
+    return _png(fig)
+
+
+def perf_by_lambda(rows: Sequence[Row]) -> bytes:
+    """Mean total and final performance against λ, with the optimum (claims 5 to 7)."""
+    fig = Figure(figsize=(10, 4.5), layout="constrained")
+    total_ax, final_ax = fig.subplots(1, 2)
+    _by_lambda_panel(total_ax, rows, "total", "total performance (mean ± std)")
+    _by_lambda_panel(final_ax, rows, "final", "final performance (mean ± std)")
+    optimum = [r.optimum.mean for r in rows if not np.isnan(r.optimum.mean)]
+    if optimum:
+        best = float(np.mean(optimum))
+        final_ax.axhline(best, color="tab:green", ls="--", lw=1, label="optimum")
+        final_ax.axhline(OPTIMUM_SHARE * best, color="tab:green", ls=":", lw=1,
+                         label=f"{OPTIMUM_SHARE:.0%} of optimum")
+    total_ax.set_title("total performance against λ")
+    final_ax.set_title("final performance against λ")
+    total_ax.legend(fontsize=8)
+    final_ax.legend(fontsize=8)
+    return _png(fig)

@@ -1,0 +1,488 @@
+"""Read a sweep's child runs back from MLflow into plain records, and sort out which may be
+averaged into Table 1.
+
+Only what the store holds is used, so a table can be rebuilt long after the sweep on another
+machine. The sweep's runs are its child runs plus the FINISHED runs of earlier sweeps it
+reused by their key (its ``runs.json`` lists them). A run enters the table only if it
+FINISHED with every metric Table 1 needs, carries the sweep's results version, and the
+sweep's code version unless the sweep itself reused it (or the caller accepts other code
+versions); every other run is kept as an ``Excluded`` with its reason, and grid points
+without any run are listed as missing, so a report says what it left out instead of
+averaging it in silently.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+import urllib.error
+import urllib.parse
+import urllib.request
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from jobs import schema
+
+ALGORITHMS = ("q", "fast", "pw", "naive")  # qlambda.ALGORITHMS, without importing the core
+REQUIRED_METRICS = (schema.M_FINAL, schema.M_TOTAL, schema.M_CPU)
+FIGURE_CURVES = (schema.C_REWARD, schema.C_CPU)  # the curves Figures 4A and 4B need
+PROBE_TIMEOUT_S = 5.0
+
+
+class ReportError(Exception):
+    """Bad input a user can fix (no such run, empty sweep, unreachable store): one line."""
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """The parent run of a sweep."""
+
+    tracking_uri: str
+    experiment_id: str
+    experiment_name: str
+    run_id: str
+    run_name: str
+    status: str
+    start_time: int  # ms since the epoch
+    tags: dict[str, str]
+    params: dict[str, str]
+
+    @property
+    def preset(self) -> str:
+        return self.tags.get(schema.TAG_PRESET, "?")
+
+    @property
+    def sweep_id(self) -> str:
+        return self.tags.get(schema.TAG_SWEEP_ID, "?")
+
+    @property
+    def code_version(self) -> str | None:
+        return self.tags.get(schema.TAG_CODE_VERSION)
+
+    @property
+    def results_version(self) -> str | None:
+        return self.tags.get(schema.TAG_RESULTS_VERSION)
+
+    @property
+    def git_commit(self) -> str | None:
+        return self.tags.get(schema.TAG_GIT_COMMIT)
+
+    @property
+    def planned_points(self) -> int | None:
+        """How many grid points the sweep has, if it said so (param ``runs``)."""
+        raw = self.params.get(schema.P_RUNS)
+        try:
+            return int(raw) if raw is not None else None
+        except ValueError:
+            return None
+
+
+@dataclass(frozen=True)
+class Point:
+    """One child run: a system on one maze with one seed."""
+
+    run_id: str
+    status: str
+    system: str  # the paper's name: "Fast Q(0.9)"
+    row: str  # its Table 1 row: the name, plus any setting that tells rows apart ("β=0.2")
+    algorithm: str
+    lam: float
+    beta: float
+    maze_index: int
+    seed: int
+    run_key: str
+    code_version: str | None
+    results_version: str | None
+    start_time: int
+    params: dict[str, str]
+    metrics: dict[str, float]
+    curves: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    reused: bool = False  # a FINISHED run of an earlier sweep that this sweep skipped to
+
+    @property
+    def describe(self) -> str:
+        return f"{self.row}, maze {self.maze_index}, seed {self.seed}"
+
+
+@dataclass(frozen=True)
+class Excluded:
+    point: Point
+    reason: str
+    superseded: bool = False  # its grid point (run key) has a run in the table all the same
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which child runs Table 1 averages, and everything it leaves out, with reasons."""
+
+    included: list[Point]
+    excluded: list[Excluded]
+    missing: list[str]  # grid points without any run ("PW Q(0.9), maze 3, seed 0")
+    expected: int | None  # grid points the sweep planned (None: it did not say)
+
+    @property
+    def reused(self) -> list[Point]:
+        """Included runs that earlier sweeps made (the sweep skipped their grid points)."""
+        return [p for p in self.included if p.reused]
+
+    def code_versions(self) -> Counter:
+        return Counter(p.code_version for p in self.included)
+
+    @property
+    def partial(self) -> bool:
+        """Some grid point has no run in the table."""
+        return bool(self.gaps or self.missing) or (
+            self.expected is not None and len(self.included) < self.expected)
+
+    @property
+    def gaps(self) -> list[Excluded]:
+        """Left-out runs whose grid point has no other run in the table."""
+        return [e for e in self.excluded if not e.superseded]
+
+    def reasons(self) -> Counter:
+        return Counter(e.reason.split(":")[0] for e in self.gaps)
+
+
+# --- connecting -----------------------------------------------------------------------------
+
+
+def default_tracking_uri() -> str:
+    """$MLFLOW_TRACKING_URI, else the sweep's local default store."""
+    env = os.environ.get("MLFLOW_TRACKING_URI")
+    if env:
+        return env
+    return f"sqlite:///{os.path.abspath(os.path.join(schema.DEFAULT_STORE_DIR, 'mlflow.db'))}"
+
+
+def check_reachable(tracking_uri: str) -> None:
+    """Fail fast, in one line, where MLflow would create an empty store or retry for minutes."""
+    parsed = urllib.parse.urlparse(tracking_uri)
+    if parsed.scheme == "sqlite":
+        path = tracking_uri[len("sqlite:///"):] if tracking_uri.startswith("sqlite:///") else ""
+        if path and path != ":memory:" and not os.path.isfile(path):
+            raise ReportError(f"no MLflow store at {tracking_uri} (file {path} does not exist; "
+                              "run `python -m jobs.sweep` first, or pass --tracking-uri)")
+    elif parsed.scheme in ("http", "https"):
+        try:
+            with urllib.request.urlopen(tracking_uri.rstrip("/") + "/health",
+                                        timeout=PROBE_TIMEOUT_S):
+                pass
+        except urllib.error.HTTPError:
+            pass  # it answered: a server is there, even if /health is not its page
+        except (urllib.error.URLError, OSError, ValueError) as err:
+            reason = getattr(err, "reason", err)
+            raise ReportError(
+                f"cannot reach MLflow tracking server {tracking_uri}: {reason}") from None
+
+
+@contextlib.contextmanager
+def quiet_mlflow():
+    """No progress bars from MLflow's artifact transfers while we read or log (a report's
+    output is its table), restoring the caller's setting afterwards."""
+    name = "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR"
+    before = os.environ.get(name)
+    os.environ[name] = "false"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = before
+
+
+def client_for(tracking_uri: str):
+    from mlflow import MlflowClient  # imported here: importing jobs.results stays cheap
+
+    check_reachable(tracking_uri)
+    return MlflowClient(tracking_uri=tracking_uri)
+
+
+# --- finding the sweep ----------------------------------------------------------------------
+
+
+def find_sweep(client, tracking_uri: str, experiment_name: str | None,
+               parent_run_id: str | None) -> Sweep:
+    """The named parent run, or the latest sweep of ``experiment_name``."""
+    from mlflow.exceptions import MlflowException
+
+    if parent_run_id:
+        try:
+            run = client.get_run(parent_run_id)
+        except MlflowException:
+            raise ReportError(f"no run {parent_run_id!r} in {tracking_uri}") from None
+        experiment = client.get_experiment(run.info.experiment_id)
+        if experiment_name and experiment.name != experiment_name:
+            raise ReportError(f"run {parent_run_id} belongs to experiment {experiment.name!r}, "
+                              f"not {experiment_name!r}")
+        if run.data.tags.get(schema.TAG_ROLE) != schema.ROLE_SWEEP:
+            raise ReportError(f"run {parent_run_id} is not a sweep's parent run "
+                              f"(tag {schema.TAG_ROLE} is "
+                              f"{run.data.tags.get(schema.TAG_ROLE)!r}, not {schema.ROLE_SWEEP!r})")
+        return _sweep(tracking_uri, experiment, run)
+    name = experiment_name or schema.DEFAULT_EXPERIMENT
+    experiment = client.get_experiment_by_name(name)
+    if experiment is None:
+        names = sorted(e.name for e in client.search_experiments())
+        raise ReportError(f"no experiment {name!r} in {tracking_uri} "
+                          f"(experiments: {', '.join(names) or 'none'})")
+    runs = client.search_runs(
+        [experiment.experiment_id], f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}'",
+        max_results=1, order_by=["attributes.start_time DESC"])
+    if not runs:
+        raise ReportError(f"experiment {name!r} in {tracking_uri} has no sweep "
+                          "(run `python -m jobs.sweep` first)")
+    return _sweep(tracking_uri, experiment, runs[0])
+
+
+def _sweep(tracking_uri, experiment, run) -> Sweep:
+    return Sweep(
+        tracking_uri=tracking_uri, experiment_id=experiment.experiment_id,
+        experiment_name=experiment.name, run_id=run.info.run_id,
+        run_name=run.info.run_name or "", status=run.info.status,
+        start_time=run.info.start_time or 0, tags=dict(run.data.tags),
+        params=dict(run.data.params))
+
+
+# --- reading child runs -----------------------------------------------------------------
+
+
+def child_runs(client, sweep: Sweep) -> list:
+    """Every live child run of the sweep's parent (all pages)."""
+    query = f"tags.`{schema.TAG_PARENT}` = '{sweep.run_id}'"
+    runs, token = [], None
+    while True:
+        page = client.search_runs([sweep.experiment_id], query, max_results=1000,
+                                  order_by=["attributes.start_time ASC"], page_token=token)
+        runs.extend(page)
+        token = page.token
+        if not token:
+            return runs
+
+
+def _float(text: str | None, default: float = math.nan) -> float:
+    try:
+        return float(text) if text not in (None, "", "None") else default
+    except ValueError:
+        return default
+
+
+def _int(text: str | None, default: int = -1) -> int:
+    value = _float(text)
+    return default if math.isnan(value) else int(value)
+
+
+def to_point(run) -> Point:
+    """A child run as a plain record (curves are read separately: see ``with_curves``)."""
+    tags, params = run.data.tags, run.data.params
+    algorithm = params.get("algorithm", "?")
+    lam = _float(params.get("lam"), 0.0)
+    system = tags.get(schema.TAG_SYSTEM)
+    if not system:
+        system = schema.system_name(algorithm, lam) if algorithm in ALGORITHMS else algorithm
+    return Point(
+        run_id=run.info.run_id, status=run.info.status, system=system, row=system,
+        algorithm=algorithm,
+        lam=lam, beta=_float(params.get("beta"), 0.0),
+        maze_index=_int(params.get("maze_index")), seed=_int(params.get("seed")),
+        run_key=tags.get(schema.TAG_RUN_KEY, ""),
+        code_version=tags.get(schema.TAG_CODE_VERSION),
+        results_version=tags.get(schema.TAG_RESULTS_VERSION),
+        start_time=run.info.start_time or 0, params=dict(params),
+        metrics=dict(run.data.metrics))
+
+
+def with_curves(client, points: Iterable[Point], names: Sequence[str] = FIGURE_CURVES,
+                threads: int = 8) -> list[Point]:
+    """The points with their step-metric curves (step = environment steps) read back; one
+    request per run and curve, several at a time (a tracking server answers in parallel)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    points = list(points)
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        curves = list(pool.map(lambda p: _curves(client, p.run_id, names), points))
+    return [replace(p, curves=c) for p, c in zip(points, curves, strict=True)]
+
+
+def _curves(client, run_id: str, names: Sequence[str]) -> dict:
+    out = {}
+    for name in names:
+        history = client.get_metric_history(run_id, name)
+        if history:
+            steps = np.array([m.step for m in history], dtype=np.int64)
+            values = np.array([m.value for m in history], dtype=np.float64)
+            order = np.argsort(steps, kind="stable")
+            out[name] = (steps[order], values[order])
+    return out
+
+
+# --- deciding what may be averaged ------------------------------------------------------
+
+
+def exclusion_reason(point: Point, sweep: Sweep, accept_code_versions: bool) -> str | None:
+    """Why ``point`` must stay out of Table 1, or None if it may go in."""
+    if point.status != "FINISHED":
+        return f"{point.status}: the run did not finish"
+    if point.results_version != sweep.results_version:
+        return (f"other results version: {point.results_version} "
+                f"(the sweep's is {sweep.results_version})")
+    # A run another sweep made, which this one reused by its key (same results version,
+    # so the same meaning), counts; a run of another code version that nothing vouches for
+    # does not, unless asked. Either way the table's header names every code version in it.
+    if (point.code_version != sweep.code_version and not point.reused
+            and not accept_code_versions):
+        return f"other code version: {point.code_version} (the sweep's is {sweep.code_version})"
+    absent = [m for m in REQUIRED_METRICS if m not in point.metrics]
+    if absent:
+        return f"incomplete: no metric {', '.join(absent)}"
+    return None
+
+
+# Settings that make two runs of one system different rows of Table 1 when they vary.
+ROW_SETTINGS = (("beta", "β"), ("gamma", "γ"), ("alpha0", "α0"), ("trace", "trace"),
+                ("cutoff", "ε"), ("rescale_threshold", "rescale"), ("steps", "steps"),
+                ("maze_size", "size"), ("maze_blocked", "blocked"), ("maze_seed", "maze seed"),
+                ("monitor_every", "block"), ("final_window", "window"))
+
+
+def label_rows(points: Sequence[Point]) -> list[Point]:
+    """Give each point its Table 1 row: the system's name, plus the settings that vary among
+    that system's runs (a λ × β grid has several Fast Q(0.9) rows: "Fast Q(0.9), β=0.2")."""
+    by_system = defaultdict(list)
+    for point in points:
+        by_system[point.system].append(point)
+    out = []
+    for system, group in by_system.items():
+        varying = [(name, short) for name, short in ROW_SETTINGS
+                   if len({p.params.get(name) for p in group}) > 1]
+        for point in group:
+            suffix = ", ".join(f"{short}={point.params.get(name)}" for name, short in varying)
+            out.append(replace(point, row=f"{system}, {suffix}" if suffix else system))
+    return out
+
+
+def select(points: Sequence[Point], sweep: Sweep, *, accept_code_versions: bool = False,
+           missing: list[str] | None = None, expected: int | None = None) -> Selection:
+    """Split runs into those Table 1 averages and those it reports as left out.
+
+    ``missing``: the grid points without a run, if the sweep's listing says which; else
+    they are inferred from the runs (``missing_points``).
+    """
+    points = label_rows(points)
+    excluded, latest = [], {}
+    for point in points:
+        reason = exclusion_reason(point, sweep, accept_code_versions)
+        if reason:
+            excluded.append(Excluded(point, reason))
+            continue
+        key = point.run_key or point.run_id
+        previous = latest.get(key)
+        if previous is not None:  # the same grid point twice (a rerun): keep the newest
+            older, latest[key] = sorted((previous, point), key=lambda p: p.start_time)
+            excluded.append(Excluded(older, f"duplicate: the newer run {latest[key].run_id} "
+                                            "has the same run key"))
+        else:
+            latest[key] = point
+    included = sorted(latest.values(), key=lambda p: (p.row, p.maze_index, p.seed))
+    keys = {p.run_key for p in included if p.run_key}
+    excluded = [replace(e, superseded=e.point.run_key in keys) for e in excluded]
+    if missing is None:
+        missing = missing_points(points)
+    return Selection(included, excluded, missing,
+                     expected if expected is not None else sweep.planned_points)
+
+
+def missing_points(points: Sequence[Point]) -> list[str]:
+    """Grid points without any run: the cross product of the rows, mazes and seeds seen
+    (a sweep's grid is such a product) minus those some child run covers, whatever its
+    status."""
+    cells = {(p.maze_index, p.seed) for p in points}
+    covered = defaultdict(set)
+    for p in points:
+        covered[p.row].add((p.maze_index, p.seed))
+    return [f"{row}, maze {maze}, seed {seed}"
+            for row in sorted(covered) for maze, seed in sorted(cells)
+            if (maze, seed) not in covered[row]]
+
+
+def read_listing(client, sweep: Sweep) -> list[dict] | None:
+    """The sweep's ``runs.json``: every grid point and the run that holds it (None if the
+    sweep did not get to write it, e.g. it crashed)."""
+    try:
+        if schema.A_RUNS not in {f.path for f in client.list_artifacts(sweep.run_id)}:
+            return None
+        with tempfile.TemporaryDirectory() as tmp, quiet_mlflow():
+            path = client.download_artifacts(sweep.run_id, schema.A_RUNS, tmp)
+            with open(path, encoding="utf-8") as f:
+                listing = json.load(f)
+    except Exception:  # noqa: BLE001 - absent or unreadable: fall back to the child runs
+        return None
+    runs = listing.get("runs") if isinstance(listing, dict) else None
+    return runs if isinstance(runs, list) else None
+
+
+def runs_by_id(client, experiment_id: str, run_ids: Sequence[str]) -> list:
+    """The live runs among ``run_ids`` (a deleted one is simply absent)."""
+    found = []
+    for i in range(0, len(run_ids), 100):
+        chunk = ", ".join(f"'{r}'" for r in run_ids[i:i + 100])
+        found += client.search_runs([experiment_id], f"attributes.run_id IN ({chunk})",
+                                    max_results=1000)
+    return found
+
+
+def _listed_point(entry: dict, varying_beta: set[str]) -> str:
+    system = str(entry.get("system", "?"))
+    beta = f", β={entry.get('beta')}" if system in varying_beta else ""
+    return f"{system}{beta}, maze {entry.get('maze_index')}, seed {entry.get('seed')}"
+
+
+def gather(client, sweep: Sweep) -> tuple[list[Point], list[str] | None, int | None]:
+    """The sweep's runs: its child runs and the earlier runs it reused, plus the grid points
+    without any run and how many points there are (both None where the sweep did not list
+    its grid)."""
+    children = [r for r in child_runs(client, sweep)
+                if r.data.tags.get(schema.TAG_ROLE, schema.ROLE_POINT) == schema.ROLE_POINT]
+    points = [to_point(r) for r in children]
+    listing = read_listing(client, sweep)
+    if listing is None:
+        return points, None, None
+    have = {p.run_id for p in points}
+    wanted = [e["run_id"] for e in listing if e.get("run_id") and e["run_id"] not in have]
+    points += [replace(to_point(r), reused=True)
+               for r in runs_by_id(client, sweep.experiment_id, wanted)]
+    have = {p.run_id for p in points}
+    betas = defaultdict(set)
+    for entry in listing:
+        betas[str(entry.get("system"))].add(entry.get("beta"))
+    varying = {system for system, values in betas.items() if len(values) > 1}
+    missing = [_listed_point(e, varying) + (": its run was deleted" if e.get("run_id") else "")
+               for e in listing if e.get("run_id") not in have]
+    return points, missing, len(listing)
+
+
+def load(tracking_uri: str, experiment_name: str | None, parent_run_id: str | None, *,
+         accept_code_versions: bool = False, curves: bool = True) -> tuple[Sweep, Selection]:
+    """Find the sweep, read its runs (and, unless ``curves`` is False, their curves), and
+    select Table 1's runs. Raises ReportError on bad input or a sweep with nothing usable."""
+    client = client_for(tracking_uri)
+    sweep = find_sweep(client, tracking_uri, experiment_name, parent_run_id)
+    points, missing, expected = gather(client, sweep)
+    if not points:
+        raise ReportError(f"sweep {sweep.run_id} ({sweep.preset}) in experiment "
+                          f"{sweep.experiment_name!r} has no runs")
+    selection = select(points, sweep, accept_code_versions=accept_code_versions,
+                       missing=missing, expected=expected)
+    if not selection.included:
+        counts = ", ".join(f"{n} {why}" for why, n in selection.reasons().items())
+        raise ReportError(f"sweep {sweep.run_id} has {len(points)} runs but none can go "
+                          f"into Table 1 ({counts})")
+    if curves:
+        selection = replace(selection, included=with_curves(client, selection.included))
+    return sweep, selection

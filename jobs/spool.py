@@ -1,0 +1,123 @@
+"""A local journal of results not yet recorded in MLflow.
+
+The driver appends each result here the moment it arrives, before logging it, and appends a
+"logged" line once MLflow has it. If the driver dies in between, or the tracking store stays
+unreachable, the next sweep against the same store replays what is pending instead of
+recomputing it; a spool whose results are all logged is deleted. One JSON object per line;
+a torn last line (the driver killed mid-write) is ignored.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+SUFFIX = ".jsonl"
+
+
+@dataclass
+class Pending:
+    """One spool file's results that were never marked logged."""
+
+    path: Path
+    header: dict[str, Any]
+    entries: list[dict[str, Any]] = field(default_factory=list)
+
+
+class Spool:
+    def __init__(self, directory: Path, name: str, header: dict[str, Any]):
+        directory.mkdir(parents=True, exist_ok=True)
+        self.path = directory / f"{name}{SUFFIX}"
+        self._file = self.path.open("a", encoding="utf-8")
+        self._pending: set[str] = set()
+        self._write({"type": "header", **header})
+
+    def _write(self, record: dict[str, Any]) -> None:
+        # flush (not fsync): the line survives the driver's death, which is what matters here
+        self._file.write(json.dumps(record, separators=(",", ":")) + "\n")
+        self._file.flush()
+
+    def add(self, key: str, run_id: str | None, spec: dict[str, Any], payload: dict[str, Any],
+            attempts: int) -> None:
+        self._pending.add(key)
+        self._write({"type": "result", "key": key, "run_id": run_id, "spec": spec,
+                     "payload": payload, "attempts": attempts})
+
+    def logged(self, key: str) -> None:
+        self._pending.discard(key)
+        self._write({"type": "logged", "key": key})
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    def close(self) -> Path | None:
+        """Delete the spool if everything in it was logged; else keep it and return its path."""
+        self._file.close()
+        if self._pending:
+            return self.path
+        self.path.unlink(missing_ok=True)
+        try:
+            self.path.parent.rmdir()  # only if empty
+        except OSError:
+            pass
+        return None
+
+
+def read(path: Path) -> Pending:
+    header: dict[str, Any] = {}
+    results: dict[str, dict[str, Any]] = {}
+    with path.open(encoding="utf-8") as fh:
+        for line in fh:
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a torn line: the driver died while writing it
+            kind = record.get("type")
+            if kind == "header":
+                header = header or record
+            elif kind == "result":
+                results[record["key"]] = record
+            elif kind == "logged":
+                results.pop(record.get("key"), None)
+    return Pending(path, header, list(results.values()))
+
+
+def pending(directory: Path, tracking_uri: str, experiment: str) -> Iterator[Pending]:
+    """Spools in ``directory`` written for this store and experiment, with unlogged results."""
+    if not directory.is_dir():
+        return
+    for path in sorted(directory.glob(f"*{SUFFIX}")):
+        spool = read(path)
+        header = spool.header
+        if (header.get("tracking_uri"), header.get("experiment")) != (tracking_uri, experiment):
+            continue
+        yield spool
+
+
+def driver_alive(header: dict[str, Any]) -> bool:
+    """Is the driver that wrote this spool still running (on this host)? Then hands off."""
+    import socket
+
+    host, _, pid = str(header.get("driver", "")).rpartition(":")
+    if host != socket.gethostname() or not pid.isdigit():
+        return False  # another host's spool was copied here on purpose: replay it
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return int(pid) != os.getpid()  # our own pid: an earlier sweep in this process, over
+
+
+def discard(spool: Pending) -> None:
+    spool.path.unlink(missing_ok=True)
+    try:
+        os.rmdir(spool.path.parent)
+    except OSError:
+        pass

@@ -1,0 +1,415 @@
+"""Table 1, Figures 4A/4B and 2 and the paper's claims, from a sweep recorded in MLflow.
+
+    python -m jobs.table1                          # the latest sweep of experiment "qlambda"
+    python -m jobs.table1 --parent-run RUN_ID --out reports/mine --strict
+    python -m jobs.table1 --tracking-uri http://127.0.0.1:5000 --experiment nightly
+
+Reads only the store (``jobs.results``), writes Markdown, CSV and LaTeX tables, PNG figures,
+the claims and one self-contained HTML report into ``--out`` (default: beside a local
+store, ``qlambda-runs/reports/<parent run id>``, as the sweep does), and logs them all as
+artifacts of the sweep's parent run under ``table1/`` (the table also through
+``MlflowClient.log_table``, so the UI shows it). The sweep calls ``report_for_sweep`` at
+its end. Exit status: 0, 1 if ``--strict`` and a claim FAILs, 2 on bad input (one line on
+stderr), 3 on an unexpected error (one line too; ``--debug`` shows the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+from jobs import schema
+from jobs.results import ReportError
+
+ARTIFACT_DIR = "table1"  # the report's folder among the parent run's artifacts
+MLFLOW_TABLE = f"{ARTIFACT_DIR}/table1.json"  # the table logged with log_table
+EXIT_OK, EXIT_CLAIM_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+@dataclass
+class Report:
+    """What one report built: where its files are, what it found and whether it was logged.
+
+    ``os.fspath(report)`` is the HTML report's path.
+    """
+
+    out_dir: Path
+    html: Path
+    files: dict[str, Path]
+    sweep: object  # jobs.results.Sweep
+    selection: object  # jobs.results.Selection
+    rows: list
+    claims: list
+    logged: bool = False
+
+    def __fspath__(self) -> str:
+        return str(self.html)
+
+    @property
+    def failed_claims(self) -> list:
+        return [c for c in self.claims if c.failed]
+
+    @property
+    def partial(self) -> bool:
+        return self.selection.partial
+
+
+# --- the words around the table ---------------------------------------------------------
+
+
+def describe_sweep(sweep) -> str:
+    return (f"Sweep {sweep.run_id} ({sweep.run_name}), preset {sweep.preset}, experiment "
+            f"{sweep.experiment_name!r}, sweep id {sweep.sweep_id}, code version "
+            f"{sweep.code_version}, results version {sweep.results_version}.")
+
+
+def status_line(selection) -> str:
+    """Whether the table covers the whole sweep: PARTIAL SWEEP and what is left out, or not."""
+    n = len(selection.included)
+    # grid points seen: in the table, left out, or without any run (a left-out run whose
+    # point has another run in the table is no extra point); a sweep that said how many
+    # points it has may have more
+    seen = n + len(selection.gaps) + len(selection.missing)
+    planned = max(seen, selection.expected or 0)
+    superseded = len(selection.excluded) - len(selection.gaps)
+    extra = (f" {superseded} further run{'s' if superseded > 1 else ''} of grid points "
+             f"already in the table (earlier attempts, reruns) {'are' if superseded > 1 else 'is'}"
+             " listed below." if superseded else "")
+    if not selection.partial:
+        return f"Complete sweep: all {planned} grid points FINISHED and are in the table.{extra}"
+    parts = [f"{k} {why}" for why, k in sorted(selection.reasons().items())]
+    if selection.missing:
+        parts.append(f"{len(selection.missing)} without any run")
+    if planned > seen:
+        parts.append(f"{planned - seen} planned but never recorded")
+    return (f"PARTIAL SWEEP: {n} of {planned} grid points are in the table; left out: "
+            f"{'; '.join(parts)} (listed below the table).{extra}")
+
+
+def versions_line(sweep, selection) -> str | None:
+    """Say so when the table holds runs of code versions other than the sweep's own."""
+    others = {v: n for v, n in selection.code_versions().items() if v != sweep.code_version}
+    if not others:
+        return None
+    reused = len(selection.reused)
+    versions = ", ".join(f"{v} ({n} runs)" for v, n in sorted(others.items(), key=str))
+    return (f"Code versions: {sum(others.values())} of the {len(selection.included)} runs in "
+            f"the table come from other code versions than the sweep's {sweep.code_version}: "
+            f"{versions}; {reused} of them reused by the sweep from earlier sweeps. All have "
+            f"the sweep's results version {sweep.results_version}.")
+
+
+def notes_for(sweep, selection) -> list[str]:
+    """The table's header: which sweep, complete or PARTIAL, and any mix of code versions."""
+    versions = versions_line(sweep, selection)
+    return [describe_sweep(sweep), status_line(selection)] + ([versions] if versions else [])
+
+
+def left_out_lines(selection) -> list[str]:
+    lines = [f"- {e.point.describe} (run {e.point.run_id}): {e.reason}"
+             + (" (its grid point is in the table through another run)" if e.superseded else "")
+             for e in selection.excluded]
+    lines += [f"- {m}: no run recorded" for m in selection.missing]
+    return lines
+
+
+def _compact(values: Sequence[str]) -> str:
+    """'0–19 (20)' for a run of integers, else the values."""
+    try:
+        numbers = sorted({int(float(v)) for v in values})
+    except (TypeError, ValueError):
+        return ", ".join(sorted({str(v) for v in values}))
+    if len(numbers) > 3 and numbers == list(range(numbers[0], numbers[-1] + 1)):
+        return f"{numbers[0]}–{numbers[-1]} ({len(numbers)})"
+    return ", ".join(str(n) for n in numbers)
+
+
+def grid_summary(selection, rows) -> list[tuple[str, str]]:
+    points = list(selection.included) + [e.point for e in selection.excluded]
+    grid = [("rows", "; ".join(r.system for r in rows))]
+    for name in ("maze_index", "seed") + tuple(p for p in schema.POINT_PARAMS
+                                               if p not in ("maze_index", "seed")):
+        values = [p.params[name] for p in points if name in p.params]
+        if values:
+            grid.append((name, _compact(values) if name in ("maze_index", "seed")
+                         else ", ".join(sorted(set(values)))))
+    return grid
+
+
+def _version(package: str) -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def provenance(sweep) -> list[tuple[str, str]]:
+    started = datetime.fromtimestamp(sweep.start_time / 1000, UTC).isoformat(timespec="seconds")
+    return [
+        ("tracking URI", sweep.tracking_uri),
+        ("experiment", f"{sweep.experiment_name} (id {sweep.experiment_id})"),
+        ("parent run", f"{sweep.run_id} ({sweep.run_name}), {sweep.status}, started {started}"),
+        ("preset", sweep.preset), ("sweep id", sweep.sweep_id),
+        ("code version", str(sweep.code_version)),
+        ("results version", str(sweep.results_version)),
+        ("git commit", str(sweep.git_commit)),
+        ("report generated", datetime.now(UTC).isoformat(timespec="seconds")),
+        ("report made by", "python -m jobs.table1 " + " ".join(sys.argv[1:])
+         if sys.argv and sys.argv[0].endswith("table1.py") else "jobs.table1.report_for_sweep"),
+        ("versions", ", ".join(f"{p} {_version(p)}" for p in
+                               ("qlambda", "mlflow", "numpy", "matplotlib"))
+         + f", Python {platform.python_version()}"),
+    ]
+
+
+# --- building -------------------------------------------------------------------------
+
+
+def draw_figures(rows, points, counts) -> dict[str, bytes]:
+    from jobs import figures, stats
+
+    return {
+        "fig4a": figures.figure_4a(rows, stats.curves_by_system(points, schema.C_REWARD)),
+        "fig4b": figures.figure_4b(rows, stats.curves_by_system(points, schema.C_CPU)),
+        "fig2": figures.figure_2(counts),
+        "cpu_by_lambda": figures.cpu_by_lambda(rows),
+        "perf_by_lambda": figures.perf_by_lambda(rows),
+    }
+
+
+def claims_markdown(claims) -> str:
+    out = ["# The paper's claims, checked", ""]
+    for c in claims:
+        out += [f"{c.number}. **{c.verdict}**: {c.statement}", f"   - test: {c.test}",
+                f"   - evidence: {c.evidence}", f"   - figures: {', '.join(c.figures)}", ""]
+    return "\n".join(out)
+
+
+def readme_markdown(sweep, notes, lines, verdicts) -> str:
+    """Table 1 beside the paper's and the claims' verdicts, with the commands that made them:
+    the section the README shows."""
+    from jobs import tables
+
+    preset = "" if sweep.preset in ("table1", "?") else f" experiment={sweep.preset}"
+    verdict_lines = [f"{c.number}. **{c.verdict}** {c.statement} ({c.evidence})"
+                     for c in verdicts]
+    return "\n".join([
+        "## Table 1, reproduced", "",
+        f"Made by `python -m jobs.sweep{preset}` and `python -m jobs.table1 --parent-run "
+        f"{sweep.run_id}`.", "",
+        tables.markdown(lines, notes).rstrip(), "", "The paper's claims, checked:", "",
+        *verdict_lines, ""])
+
+
+def build(sweep, selection, out_dir: Path, *, counts=None) -> Report:
+    """Write every file of the report into ``out_dir`` (created if absent)."""
+    from jobs import claims as claims_mod
+    from jobs import figure2, report, stats, tables
+
+    rows = stats.table_rows(selection.included)
+    lines = tables.table_lines(rows)
+    verdicts = claims_mod.check_claims(rows)
+    notes = notes_for(sweep, selection)
+    images = draw_figures(rows, selection.included, counts or figure2.worst_case())
+    left_out = left_out_lines(selection)
+    texts = {
+        "table1.md": "# Table 1\n\n" + tables.markdown(lines, notes)
+        + ("\n## Left out of the table\n\n" + "\n".join(left_out) + "\n" if left_out else ""),
+        "table1.csv": tables.to_csv(lines, notes),
+        "table1.tex": tables.latex(lines, " ".join(notes)),
+        "claims.md": claims_markdown(verdicts),
+        "readme.md": readme_markdown(sweep, notes, lines, verdicts),
+        "claims.json": json.dumps({
+            "parent_run_id": sweep.run_id, "partial": selection.partial,
+            "status": notes[1], "summary": claims_mod.summary(verdicts),
+            "claims": [asdict(c) for c in verdicts],
+            "left_out": left_out}, indent=2, ensure_ascii=False) + "\n",
+    }
+    page = report.ReportPage(
+        title=f"Table 1 reproduction: {sweep.preset} sweep {sweep.run_id[:8]}",
+        subtitle=notes[0], status=" ".join(notes[1:]), partial=selection.partial, lines=lines,
+        claims=verdicts, figures=images,
+        excluded=[(e.point.run_id, e.point.describe, e.point.status, e.reason)
+                  for e in selection.excluded],
+        missing=selection.missing, grid=grid_summary(selection, rows),
+        provenance=provenance(sweep), parent_params=sweep.params, parent_tags=sweep.tags)
+    texts["report.html"] = report.render(page)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {}
+    for name, text in texts.items():
+        files[name] = out_dir / name
+        files[name].write_text(text, encoding="utf-8")
+    for name, png in images.items():
+        files[f"{name}.png"] = out_dir / f"{name}.png"
+        files[f"{name}.png"].write_bytes(png)
+    return Report(out_dir, files["report.html"], files, sweep, selection, rows, verdicts)
+
+
+# --- logging to the parent run ----------------------------------------------------------
+
+
+def _mlflow_table(rows) -> dict[str, list]:
+    from jobs import tables
+
+    records = tables.records(tables.table_lines(rows))
+    return {col: [None if r[col] == "" else r[col] for r in records]
+            for col in tables.CSV_COLUMNS}
+
+
+def log_to_parent(report: Report) -> None:
+    """Every file as an artifact under table1/, the table as an MLflow table, the verdicts
+    as a tag. Rebuilding a report replaces the earlier one instead of appending to it."""
+    from mlflow import MlflowClient
+
+    from jobs import claims as claims_mod
+    from jobs.results import quiet_mlflow
+
+    client = MlflowClient(tracking_uri=report.sweep.tracking_uri)
+    run_id = report.sweep.run_id
+    with quiet_mlflow():
+        _log_files(client, run_id, report)
+    client.set_tag(run_id, schema.TAG_CLAIMS, claims_mod.summary(report.claims))
+    report.logged = True
+
+
+def _log_files(client, run_id: str, report: Report) -> None:
+    import pandas as pd
+
+    for path in report.files.values():  # only ours: --out may name a folder holding more
+        client.log_artifact(run_id, str(path), ARTIFACT_DIR)
+    data = _mlflow_table(report.rows)
+    existing = {f.path for f in client.list_artifacts(run_id, ARTIFACT_DIR)}
+    if MLFLOW_TABLE in existing:  # log_table would append to it: overwrite in its format
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / Path(MLFLOW_TABLE).name
+            pd.DataFrame(data).to_json(path, orient="split", index=False, date_format="iso")
+            client.log_artifact(run_id, str(path), ARTIFACT_DIR)
+    else:
+        client.log_table(run_id, data=data, artifact_file=MLFLOW_TABLE)
+
+
+# --- entry points -----------------------------------------------------------------------
+
+
+def default_out_dir(tracking_uri: str, parent_run_id: str) -> Path:
+    """Beside a local SQLite store, where the sweep puts its reports (<store dir>/reports/
+    <parent run id>); for any other store, reports/<parent run id> in the cwd."""
+    if tracking_uri.startswith("sqlite:///"):
+        database = Path(tracking_uri[len("sqlite:///"):])
+        if database.parent.is_dir() and os.access(database.parent, os.W_OK):
+            return database.parent / "reports" / parent_run_id
+    return Path("reports") / parent_run_id
+
+
+def report_for_sweep(tracking_uri: str, experiment_name: str | None, parent_run_id: str | None,
+                     *, out_dir: str | os.PathLike | None = None, log: bool = True,
+                     accept_code_versions: bool = False, counts=None, echo=True) -> Report:
+    """Build the report of one sweep and log it to the sweep's parent run.
+
+    ``parent_run_id`` None: the latest sweep of ``experiment_name``. ``echo``: print the
+    table, the claims and where the files went to stdout (True), to a given stream, or not
+    at all (False), so the end of a sweep shows the table. ``counts``: Figure 2's
+    data (default: counted now from the real learners). Raises ReportError (one-line
+    message) on bad input: no such store, experiment or run, or an empty sweep.
+    """
+    from jobs import results
+
+    sweep, selection = results.load(tracking_uri, experiment_name, parent_run_id,
+                                    accept_code_versions=accept_code_versions)
+    out = Path(out_dir) if out_dir is not None else default_out_dir(tracking_uri, sweep.run_id)
+    report = build(sweep, selection, out, counts=counts)
+    if log:
+        log_to_parent(report)
+    if echo:
+        print(summary_text(report), file=sys.stdout if echo is True else echo, flush=True)
+    return report
+
+
+def summary_text(report: Report) -> str:
+    """What the terminal shows: the table, the status, the claims and where things went."""
+    from jobs import tables
+
+    out = notes_for(report.sweep, report.selection) + [
+        "", tables.plain(tables.table_lines(report.rows)), ""]
+    out += [f"  claim {c.number}: {c.verdict:4}  {c.statement}  [{c.evidence}]"
+            for c in report.claims]
+    out += ["", f"report: {report.html}"]
+    if report.logged:
+        out.append(f"logged to parent run {report.sweep.run_id} under artifacts {ARTIFACT_DIR}/")
+    return "\n".join(out)
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    from jobs.results import default_tracking_uri
+
+    parser = argparse.ArgumentParser(
+        prog="python -m jobs.table1",
+        description="Table 1, Figures 4A/4B/2 and the paper's claims from a sweep in MLflow.")
+    parser.add_argument("--parent-run", metavar="RUN_ID",
+                        help="the sweep's parent run (default: the latest sweep)")
+    parser.add_argument("--experiment", metavar="NAME",
+                        help=f"MLflow experiment (default: {schema.DEFAULT_EXPERIMENT}, or the "
+                             "parent run's)")
+    parser.add_argument("--tracking-uri", metavar="URI", default=None,
+                        help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else "
+                             f"{default_tracking_uri()})")
+    parser.add_argument("--out", metavar="DIR",
+                        help="where to write the files (default: <store dir>/reports/<parent "
+                             "run id> beside a local SQLite store, else reports/<parent run id>)")
+    parser.add_argument("--strict", action="store_true",
+                        help="exit 1 if a claim FAILs (N/A is not a failure)")
+    parser.add_argument("--accept-code-versions", action="store_true",
+                        help="average in runs from another code version when their results "
+                             "version matches (they are still listed)")
+    parser.add_argument("--no-log", action="store_true",
+                        help="write the files only; do not log them to the parent run")
+    parser.add_argument("--debug", action="store_true",
+                        help="show tracebacks instead of one-line errors (or QLAMBDA_DEBUG=1)")
+    return parser.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from jobs.errors import EXIT_INTERNAL, debug_requested, one_line
+
+    args = parse_args(argv)
+    from jobs.results import default_tracking_uri
+
+    tracking_uri = args.tracking_uri or default_tracking_uri()
+    experiment = args.experiment or (None if args.parent_run else schema.DEFAULT_EXPERIMENT)
+    debug = args.debug or debug_requested([])
+    try:
+        report = report_for_sweep(tracking_uri, experiment, args.parent_run, out_dir=args.out,
+                                  log=not args.no_log, echo=True,
+                                  accept_code_versions=args.accept_code_versions)
+    except ReportError as err:
+        print(f"table1: error: {one_line(err)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as err:  # noqa: BLE001 - the command line's boundary: one line each
+        if debug:
+            raise
+        from mlflow.exceptions import MlflowException
+
+        store = isinstance(err, (MlflowException, OSError))  # the store refused or broke
+        what = "error" if store else "internal error"
+        print(f"table1: {what}: {type(err).__name__}: {one_line(err)} "
+              "(--debug shows the traceback)", file=sys.stderr)
+        return EXIT_BAD_INPUT if store else EXIT_INTERNAL
+    if args.strict and report.failed_claims:
+        numbers = ", ".join(str(c.number) for c in report.failed_claims)
+        print(f"table1: --strict: claim(s) {numbers} FAILED", file=sys.stderr)
+        return EXIT_CLAIM_FAILED
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,419 @@
+"""The only module that speaks MLflow: store and experiment, parent and child runs, batched
+metrics, the resume query, and reading runs back.
+
+Only the driver writes (actors return plain dicts), so the default SQLite store has one
+writer and a cluster's workers need no route to the tracking server. Reading the store
+before a sweep starts never creates it: a sweep rejected for bad input leaves no trace.
+Every write is retried with backoff (a busy SQLite file, a tracking server restarting)
+for up to ``tracking.retry_timeout_s`` before it is an error.
+"""
+
+from __future__ import annotations
+
+import getpass
+import logging
+import os
+import socket
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from jobs import schema
+from jobs.errors import UserError
+from jobs.grid import RunSpec, TrackingOptions
+
+T = TypeVar("T")
+BATCH = 1000  # MLflow's limit of metrics per log_batch call
+TAG_ERROR = "qlambda.error"  # one line: why a child run FAILED (traceback in error.txt)
+TAG_ATTEMPTS = "qlambda.attempts"  # how many times a child run was started
+TAG_WORKER = "qlambda.worker"  # host:pid of the actor that produced the result
+TAG_PACKAGES = "qlambda.packages"  # "numpy=... numba=... ray=..." on every child run
+TAG_DRIVER = "qlambda.driver"  # host:pid of the sweep's driver (finds stale RUNNING sweeps)
+FINISHED, FAILED, KILLED, RUNNING = "FINISHED", "FAILED", "KILLED", "RUNNING"
+
+
+class TrackingError(RuntimeError):
+    """A write that kept failing for retry_timeout_s."""
+
+
+def _quiet_mlflow() -> None:
+    # alembic and mlflow log INFO lines on store creation; the sweep has its own output
+    for name in ("alembic", "mlflow"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+
+
+def _http_defaults(timeout_s: float) -> None:
+    # MLflow's own HTTP retries go up to minutes; keep them short and retry ourselves, so a
+    # dead server is reported within tracking.timeout_s and an outage within retry_timeout_s
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "2")
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR", "1")
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", str(max(int(timeout_s), 30)))
+
+
+def resolve_uri(opts: TrackingOptions, cwd: str | os.PathLike | None = None) -> tuple[str, Path]:
+    """(tracking URI, absolute store dir); the default is a SQLite file in the store dir."""
+    store = (Path(cwd or os.getcwd()) / opts.store_dir).resolve()
+    return (opts.uri or f"sqlite:///{store / 'mlflow.db'}"), store
+
+
+def _sqlite_path(uri: str) -> Path | None:
+    return Path(uri[len("sqlite:///"):]) if uri.startswith("sqlite:///") else None
+
+
+class Tracker:
+    def __init__(self, opts: TrackingOptions, cwd: str | os.PathLike | None = None):
+        self.opts = opts
+        self.uri, self.store_dir = resolve_uri(opts, cwd)
+        self.experiment_name = opts.experiment
+        self.experiment_id: str | None = None
+        self.write_seconds = 0.0  # time spent in MLflow writes (reported on the parent run)
+        self.retry_timeout_s = opts.retry_timeout_s  # lowered on the way out of a failed sweep
+        self._client = None
+        _http_defaults(opts.timeout_s)
+
+    # --- connection ------------------------------------------------------------------
+    @property
+    def client(self):
+        if self._client is None:
+            from mlflow.tracking import MlflowClient
+
+            _quiet_mlflow()
+            self._client = MlflowClient(tracking_uri=self.uri)
+        return self._client
+
+    @property
+    def is_local_sqlite(self) -> bool:
+        return _sqlite_path(self.uri) is not None
+
+    @property
+    def artifact_location(self) -> str | None:
+        # a local store keeps artifacts beside its database; a server uses its own root
+        return (self.store_dir / "artifacts").as_uri() if self.opts.uri is None else None
+
+    def store_exists(self) -> bool:
+        path = _sqlite_path(self.uri)
+        return path is None or path.exists()
+
+    def probe(self) -> None:
+        """Fail fast (UserError) if the store cannot be used; writes nothing."""
+        if self.uri.startswith(("http://", "https://")):
+            self._probe_http()
+        path = _sqlite_path(self.uri)
+        if path is not None and not path.exists():
+            self._probe_creatable(path.parent)
+            return
+        try:
+            self._experiment(create=False)
+        except UserError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any failure to read is "cannot be used"
+            raise UserError(f"tracking store {self.uri} cannot be read: "
+                            f"{type(exc).__name__}: {exc}") from exc
+
+    def _probe_http(self) -> None:
+        url = self.uri.rstrip("/") + "/health"
+        try:
+            with urllib.request.urlopen(url, timeout=self.opts.timeout_s) as reply:
+                ok = reply.status == 200
+        except urllib.error.HTTPError as exc:
+            raise UserError(f"tracking.uri={self.uri}: {url} answered HTTP {exc.code} "
+                            "(is this an MLflow tracking server?)") from exc
+        except (urllib.error.URLError, OSError) as exc:
+            reason = getattr(exc, "reason", exc)
+            raise UserError(f"tracking.uri={self.uri}: cannot reach the tracking server "
+                            f"({reason})") from exc
+        if not ok:
+            raise UserError(f"tracking.uri={self.uri}: {url} did not answer OK")
+
+    def _probe_creatable(self, directory: Path) -> None:
+        existing = directory
+        while not existing.exists():
+            existing = existing.parent
+        if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+            raise UserError(f"tracking store {directory} cannot be created "
+                            f"({existing} is not a writable directory)")
+
+    # --- experiment --------------------------------------------------------------------
+    def _experiment(self, create: bool) -> str | None:
+        exp = self.client.get_experiment_by_name(self.experiment_name)
+        if exp is not None and exp.lifecycle_stage == "deleted":
+            raise UserError(f"experiment {self.experiment_name!r} is deleted in {self.uri}; "
+                            "restore it (mlflow experiments restore) or set tracking.experiment")
+        if exp is not None:
+            self.experiment_id = exp.experiment_id
+        elif create:
+            self.experiment_id = self._write(
+                "create experiment", self.client.create_experiment, self.experiment_name,
+                artifact_location=self.artifact_location)
+        return self.experiment_id
+
+    def ensure_experiment(self) -> str:
+        """Create store and experiment (the driver does it before any actor starts: several
+        processes creating a fresh SQLite store at once race in its migrations)."""
+        if self.is_local_sqlite:
+            self.store_dir.mkdir(parents=True, exist_ok=True)
+        return self._retry("open experiment", lambda: self._experiment(create=True))
+
+    # --- writes ------------------------------------------------------------------------
+    def _retry(self, what: str, fn: Callable[[], T]) -> T:
+        deadline = time.monotonic() + self.retry_timeout_s
+        delay = 0.25
+        while True:
+            try:
+                return fn()
+            except UserError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - which errors are transient is unknowable
+                if not _transient(exc) or time.monotonic() + delay > deadline:
+                    raise TrackingError(f"{what} failed ({self.uri}): "
+                                        f"{type(exc).__name__}: {exc}") from exc
+                time.sleep(delay)
+                delay = min(delay * 2, 5.0)
+
+    def _write(self, what: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+        started = time.perf_counter()
+        try:
+            return self._retry(what, lambda: fn(*args, **kwargs))
+        finally:
+            self.write_seconds += time.perf_counter() - started
+
+    def _batch(self, run_id: str, metrics=(), params=(), tags=()) -> None:
+        metrics = list(metrics)
+        for i in range(0, max(len(metrics), 1), BATCH):
+            self._write("log_batch", self.client.log_batch, run_id, metrics=metrics[i:i + BATCH],
+                        params=list(params) if i == 0 else [],
+                        tags=list(tags) if i == 0 else [], synchronous=True)
+
+    def _terminate(self, run_id: str, status: str) -> None:
+        self._write("set_terminated", self.client.set_terminated, run_id, status)
+
+    # --- the parent run (one per sweep invocation) ----------------------------------------
+    def start_parent(self, *, name: str, tags: dict[str, str], params: dict[str, Any],
+                     artifacts: dict[str, Any]) -> str:
+        tags = {**_source_tags(), **tags, TAG_DRIVER: _driver_id(),
+                schema.TAG_ROLE: schema.ROLE_SWEEP}
+        run = self._write("create parent run", self.client.create_run, self.experiment_id,
+                          tags=tags, run_name=name)
+        run_id = run.info.run_id
+        try:
+            self._batch(run_id, params=_params(params))
+            for path, content in artifacts.items():
+                self.log_artifact(run_id, path, content)
+        except BaseException:
+            # no half-written parent: a start that failed here leaves no trace in the store
+            try:
+                self.client.delete_run(run_id)
+            except Exception:  # noqa: BLE001 - the store may be what failed
+                pass
+            raise
+        return run_id
+
+    def log_artifact(self, run_id: str, path: str, content: Any) -> None:
+        if isinstance(content, str):
+            self._write(f"log {path}", self.client.log_text, run_id, content, path)
+        else:
+            self._write(f"log {path}", self.client.log_dict, run_id, content, path)
+
+    def end_parent(self, run_id: str, status: str, metrics: dict[str, float],
+                   tags: dict[str, str] | None = None) -> None:
+        now = _now_ms()
+        self._batch(run_id, metrics=[_metric(k, v, now, 0) for k, v in metrics.items()],
+                    tags=_tags(tags or {}))
+        self._terminate(run_id, status)
+
+    # --- child runs (one per grid point) ---------------------------------------------------
+    def start_child(self, spec: RunSpec, parent_id: str, tags: dict[str, str]) -> str:
+        """A RUNNING child run (params come with its result: one call less per run)."""
+        tags = {**_source_tags(), **tags, schema.TAG_PARENT: parent_id,
+                schema.TAG_ROLE: schema.ROLE_POINT, schema.TAG_RUN_KEY: spec.key,
+                schema.TAG_SYSTEM: spec.system}
+        run = self._write("create child run", self.client.create_run, self.experiment_id,
+                          tags=tags, run_name=spec.label())
+        return run.info.run_id
+
+    def finish_child(self, run_id: str, spec: RunSpec, payload: dict[str, Any],
+                     attempts: int) -> None:
+        """Log a run's result in one batch (params, scalars, curves) and mark it FINISHED."""
+        result = payload["result"]
+        now = _now_ms()
+        metrics = [_metric(schema.M_FINAL, result["final_performance"], now, 0),
+                   _metric(schema.M_TOTAL, result["total_performance"], now, 0),
+                   _metric(schema.M_CPU, result["cpu_time_s"], now, 0),
+                   _metric(schema.M_UPDATES_PER_STEP, result["updates_per_step"], now, 0),
+                   _metric(schema.M_GOALS, result["goals"], now, 0),
+                   _metric(schema.M_OPTIMUM, payload["optimum"], now, 0)]
+        metrics += curve_metrics(result, self.opts.curve_every, spec.monitor_every, now)
+        worker = payload.get("worker") or {}
+        tags = {TAG_WORKER: f"{worker.get('host')}:{worker.get('pid')}",
+                TAG_ATTEMPTS: str(attempts)}
+        self._batch(run_id, metrics=metrics, params=_params(point_params(spec, payload)),
+                    tags=_tags(tags))
+        self._terminate(run_id, FINISHED)
+
+    def fail_child(self, run_id: str, spec: RunSpec, error: str, details: str,
+                   attempts: int) -> None:
+        tags = {TAG_ERROR: error[:5000], TAG_ATTEMPTS: str(attempts)}
+        self._batch(run_id, params=_params(point_params(spec)), tags=_tags(tags))
+        if details:
+            self.log_artifact(run_id, "error.txt", details)
+        self._terminate(run_id, FAILED)
+
+    def kill_child(self, run_id: str, spec: RunSpec) -> None:
+        self._batch(run_id, params=_params(point_params(spec)))
+        self._terminate(run_id, KILLED)
+
+    # --- reading back ----------------------------------------------------------------------
+    def search(self, filter_string: str = "", max_results: int = 5000) -> list:
+        """Every run of the experiment matching ``filter_string`` (all pages)."""
+        if self.experiment_id is None and (not self.store_exists() or
+                                           self._experiment(create=False) is None):
+            return []
+        runs, token = [], None
+        while True:
+            page = self.client.search_runs([self.experiment_id], filter_string=filter_string,
+                                           max_results=max_results, page_token=token)
+            runs.extend(page)
+            token = page.token
+            if not token:
+                return runs
+
+    def finished_runs(self) -> dict[str, str]:
+        """run key -> run id of every FINISHED child run (the resume query)."""
+        found: dict[str, str] = {}
+        flt = (f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_POINT}' "
+               f"and attributes.status = '{FINISHED}'")
+        for run in sorted(self.search(flt), key=lambda r: r.info.start_time or 0):
+            key = run.data.tags.get(schema.TAG_RUN_KEY)
+            if key:
+                found.setdefault(key, run.info.run_id)
+        return found
+
+    def child_runs(self, parent_id: str | None = None) -> list:
+        flt = f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_POINT}'"
+        if parent_id:
+            flt += f" and tags.`{schema.TAG_PARENT}` = '{parent_id}'"
+        return self.search(flt)
+
+    def sweep_runs(self) -> list:
+        return self.search(f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}'")
+
+    def metric_history(self, run_id: str, key: str) -> list:
+        return self.client.get_metric_history(run_id, key)
+
+    def mark_stale(self) -> int:
+        """Sweeps left RUNNING by a driver that died on this host: mark them and their RUNNING
+        children KILLED, so the store says what happened (their points are redone anyway,
+        since only FINISHED runs are skipped). Returns the number of runs marked."""
+        host = socket.gethostname()
+        marked = 0
+        for parent in self.search(f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}' "
+                                  f"and attributes.status = '{RUNNING}'"):
+            d_host, _, d_pid = parent.data.tags.get(TAG_DRIVER, "").rpartition(":")
+            if d_host != host or not d_pid.isdigit() or _pid_alive(int(d_pid)):
+                continue  # another host's driver, or one still alive: not ours to judge
+            for child in self.search(f"tags.`{schema.TAG_PARENT}` = '{parent.info.run_id}' "
+                                     f"and attributes.status = '{RUNNING}'"):
+                self._terminate(child.info.run_id, KILLED)
+                marked += 1
+            self._batch(parent.info.run_id, tags=_tags({TAG_ERROR: "driver died (marked KILLED "
+                                                          "by a later sweep)"}))
+            self._terminate(parent.info.run_id, KILLED)
+            marked += 1
+        return marked
+
+
+# --- conversions ---------------------------------------------------------------------------
+def point_params(spec: RunSpec, payload: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The child run's params: every field of its RunSpec (POINT_PARAMS and the rest)."""
+    params = {k: v for k, v in spec.to_dict().items()}
+    if payload is not None:
+        params["shortest_path"] = payload["shortest_path"]
+    return params
+
+
+def curve_indices(n_blocks: int, curve_every: int | None, monitor_every: int) -> np.ndarray:
+    """Which monitoring blocks to log: every k-th (k = curve_every / monitor_every), and
+    always the last one, so the UI's curve ends where the run ended."""
+    k = max(1, (curve_every or monitor_every) // monitor_every)
+    idx = np.arange(k - 1, n_blocks, k)
+    if n_blocks and (idx.size == 0 or idx[-1] != n_blocks - 1):
+        idx = np.append(idx, n_blocks - 1)
+    return idx
+
+
+def curve_metrics(result: dict[str, Any], curve_every: int | None, monitor_every: int,
+                  timestamp: int) -> list:
+    reward = np.asarray(result["curve"], dtype=np.float64)
+    cpu = np.cumsum(np.asarray(result["cpu_curve"], dtype=np.float64))
+    cumulative = np.cumsum(reward)
+    steps = np.asarray(result["block_ends"], dtype=np.int64)
+    idx = curve_indices(len(reward), curve_every, monitor_every)
+    out = []
+    for name, values in ((schema.C_REWARD, reward), (schema.C_CUMULATIVE, cumulative),
+                         (schema.C_CPU, cpu)):
+        out += [_metric(name, values[i], timestamp, int(steps[i])) for i in idx]
+    return out
+
+
+def _metric(key: str, value: Any, timestamp: int, step: int):
+    from mlflow.entities import Metric
+
+    return Metric(key, float(value), timestamp, step)
+
+
+def _params(params: dict[str, Any]) -> list:
+    from mlflow.entities import Param
+
+    return [Param(k, _text(v)) for k, v in params.items()]
+
+
+def _tags(tags: dict[str, Any]) -> list:
+    from mlflow.entities import RunTag
+
+    return [RunTag(k, _text(v)) for k, v in tags.items()]
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(map(str, value)) + "]"
+    return "null" if value is None else str(value)
+
+
+def _source_tags() -> dict[str, str]:
+    try:
+        user = getpass.getuser()
+    except Exception:  # noqa: BLE001 - no passwd entry in some containers
+        user = "unknown"
+    return {"mlflow.user": user, "mlflow.source.name": "jobs.sweep", "mlflow.source.type": "LOCAL"}
+
+
+def _driver_id() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _transient(exc: BaseException) -> bool:
+    """Worth retrying: connection trouble, timeouts, a locked SQLite file, server 5xx."""
+    permanent = ("INVALID_PARAMETER_VALUE", "RESOURCE_DOES_NOT_EXIST", "RESOURCE_ALREADY_EXISTS",
+                 "BAD_REQUEST", "PERMISSION_DENIED", "UNAUTHENTICATED", "INVALID_STATE")
+    code = getattr(exc, "error_code", None)
+    return code not in permanent
+
+
+def _now_ms() -> int:
+    return int(time.time() * 1000)
+
