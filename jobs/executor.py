@@ -7,6 +7,11 @@ spooled, the actor gets its next run, and only then is the result logged, so log
 the actors' computing. A run that raises is retried, then recorded FAILED; a dead actor is
 replaced and its runs redone; SIGINT/SIGTERM stops dispatching, records what already
 finished, marks what was in flight KILLED and returns.
+
+Before a point is started its child run is created and checked as a claim (``Tracker.holder``):
+if another driver running an overlapping grid holds the point, our claim is withdrawn and the
+point waits; it is counted as done elsewhere once that run FINISHED, and taken back if the
+other driver dies or gives up. So two drivers on one grid leave one FINISHED run per point.
 """
 
 from __future__ import annotations
@@ -23,9 +28,10 @@ from typing import Any
 from jobs.errors import UserError
 from jobs.grid import ClusterOptions, RunSpec
 from jobs.spool import Spool
-from jobs.tracking import FAILED, FINISHED, KILLED, Tracker
+from jobs.tracking import FAILED, FINISHED, HEARTBEAT_S, KILLED, RUNNING, Tracker
 
 WAIT_S = 0.25  # the loop's tick: how fast it notices a signal with nothing finishing
+DEFERRED_POLL_S = 1.0  # how often points another driver holds are looked at again
 
 
 # --- the cluster -------------------------------------------------------------------------
@@ -259,6 +265,7 @@ class Outcome:
     finished: int = 0
     failed: list[str] = field(default_factory=list)  # "label (key): error"
     killed: int = 0
+    elsewhere: int = 0  # points another driver ran meanwhile (its FINISHED run counts)
     retries: int = 0
     worker_deaths: int = 0
     cpu_seconds: float = 0.0
@@ -300,17 +307,22 @@ class Progress:
 class Executor:
     def __init__(self, *, pool: WorkerPool, tracker: Tracker, parent_id: str,
                  child_tags: dict[str, str], spool: Spool, max_retries: int,
-                 inflight_per_worker: int, progress: Progress | None = None):
+                 inflight_per_worker: int, progress: Progress | None = None,
+                 rerun: bool = False):
         self.pool, self.tracker, self.parent_id = pool, tracker, parent_id
         self.child_tags, self.spool = child_tags, spool
         self.max_attempts = 1 + max_retries
         self.cap = inflight_per_worker
         self.progress = progress
+        # rerun=true: FINISHED runs older than this sweep are redone, not deferred to
+        self.since_ms = tracker.parent_started_ms if rerun else 0
         self.queue: collections.deque[Task] = collections.deque()
         self.inflight: dict[Any, tuple[Task, Slot]] = {}
         self.open: dict[str, Task] = {}  # child runs created and not yet terminal
+        self.deferred: dict[str, tuple[Task, str]] = {}  # key -> (task, run id of the holder)
         self.out = Outcome()
         self._signal: int | None = None
+        self._polled = self._beat = time.monotonic()
 
     # --- signals: the first stops the sweep cleanly, a second one forces it ------------
     def _on_signal(self, signum: int, frame: Any) -> None:
@@ -330,11 +342,15 @@ class Executor:
         self.queue.extend(Task(s) for s in specs)
         previous = self._install_signals()
         try:
-            while (self.queue or self.inflight) and self._signal is None:
+            while (self.queue or self.inflight or self.deferred) and self._signal is None:
                 self._dispatch()
                 starting = self.pool.starting()
                 refs = list(self.inflight) + list(starting)
-                done, _ = ray.wait(refs, num_returns=1, timeout=WAIT_S) if refs else ([], [])
+                if refs:
+                    done, _ = ray.wait(refs, num_returns=1, timeout=WAIT_S)
+                else:  # only points another driver holds are left: wait for it
+                    done = []
+                    time.sleep(WAIT_S)
                 for ref in done:
                     if ref in starting:
                         self.pool.mark_ready(starting[ref])
@@ -356,9 +372,49 @@ class Executor:
         return self.out
 
     def _tick(self) -> None:
+        now = time.monotonic()
+        if self.deferred and now - self._polled >= DEFERRED_POLL_S:
+            self._polled = now
+            self._poll_deferred()
+        if now - self._beat >= HEARTBEAT_S:
+            self._beat = now
+            self.tracker.heartbeat(self.parent_id)
         if self.progress:
-            self.progress.update(self.out.finished + len(self.out.failed), len(self.inflight),
-                                 len(self.out.failed))
+            self.progress.update(self.out.finished + len(self.out.failed) + self.out.elsewhere,
+                                 len(self.inflight), len(self.out.failed))
+
+    def _claim(self, task: Task) -> bool:
+        """Create the point's child run; False if another driver holds the point (our claim
+        is withdrawn, and the point waits in ``deferred`` or is done already)."""
+        run_id = self.tracker.start_child(task.spec, self.parent_id, self.child_tags)
+        holder = self.tracker.holder(task.spec, run_id, self.parent_id, self.since_ms)
+        if holder is None:
+            task.run_id = run_id
+            self.open[task.spec.key] = task
+            return True
+        self.tracker.withdraw(run_id)
+        if holder.info.status == FINISHED:
+            self._elsewhere(task, holder.info.run_id)
+        else:
+            self.deferred[task.spec.key] = (task, holder.info.run_id)
+        return False
+
+    def _elsewhere(self, task: Task, run_id: str) -> None:
+        self.out.elsewhere += 1
+        self.out.runs[task.spec.key] = {"run_id": run_id, "status": FINISHED, "skipped": True,
+                                        "elsewhere": True}
+
+    def _poll_deferred(self) -> None:
+        """Points held by another driver: done when its run FINISHED; ours again when that
+        run ended otherwise or its driver stopped showing signs of life."""
+        for key, (task, holder_id) in list(self.deferred.items()):
+            run = self.tracker.run_status(holder_id)
+            if run is not None and run.info.status == FINISHED:
+                del self.deferred[key]
+                self._elsewhere(task, holder_id)
+            elif run is None or run.info.status != RUNNING or not self.tracker.claim_live(run):
+                del self.deferred[key]
+                self.queue.appendleft(task)
 
     def _dispatch(self) -> None:
         while self.queue:
@@ -366,13 +422,12 @@ class Executor:
             if slot is None:
                 return
             task = self.queue.popleft()
+            if task.run_id is None and not self._claim(task):
+                continue  # another driver holds this point
             task.attempts += 1
             ref = slot.handle.run.remote(task.spec.to_dict())
             self.inflight[ref] = (task, slot)
             slot.inflight += 1
-            if task.run_id is None:  # after submitting: the actor starts while we write
-                task.run_id = self.tracker.start_child(task.spec, self.parent_id, self.child_tags)
-                self.open[task.spec.key] = task
 
     def _collect(self, ref: Any) -> None:
         import ray
@@ -433,6 +488,7 @@ class Executor:
                 self._collect(ref)
         self.pool.shutdown()
         self.inflight.clear()
+        self.deferred.clear()  # nothing of ours is open for them: the next invocation looks again
         for task in list(self.open.values()):
             self.tracker.kill_child(task.run_id, task.spec)
             self.out.killed += 1

@@ -92,7 +92,13 @@ def pending(directory: Path, tracking_uri: str, experiment: str) -> Iterator[Pen
     if not directory.is_dir():
         return
     for path in sorted(directory.glob(f"*{SUFFIX}")):
-        spool = read(path)
+        taker = path.name[:-len(SUFFIX)].partition(".")[2]
+        if taker.isdigit() and int(taker) != os.getpid() and _alive(int(taker)):
+            continue  # another sweep on this host is replaying it right now
+        try:
+            spool = read(path)
+        except FileNotFoundError:
+            continue  # taken by another sweep meanwhile
         header = spool.header
         if (header.get("tracking_uri"), header.get("experiment")) != (tracking_uri, experiment):
             continue
@@ -106,13 +112,28 @@ def driver_alive(header: dict[str, Any]) -> bool:
     host, _, pid = str(header.get("driver", "")).rpartition(":")
     if host != socket.gethostname() or not pid.isdigit():
         return False  # another host's spool was copied here on purpose: replay it
+    return int(pid) != os.getpid() and _alive(int(pid))  # our own pid: an earlier sweep, over
+
+
+def _alive(pid: int) -> bool:
     try:
-        os.kill(int(pid), 0)
+        os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return int(pid) != os.getpid()  # our own pid: an earlier sweep in this process, over
+    return True
+
+
+def take(spool: Pending) -> Pending | None:
+    """Claim a spool for replay by renaming it (atomic): None if another sweep took it.
+    The taken file keeps the suffix, so a replay that dies half-way is replayed again."""
+    taken = spool.path.with_name(f"{spool.path.name.split('.')[0]}.{os.getpid()}{SUFFIX}")
+    try:
+        os.rename(spool.path, taken)
+    except FileNotFoundError:
+        return None
+    return Pending(taken, spool.header, spool.entries)
 
 
 def discard(spool: Pending) -> None:

@@ -245,6 +245,7 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
         runs = {spec.key: {"run_id": run_id, "status": "FINISHED", "skipped": True}
                 for spec, run_id in the_plan.skip} | outcome.runs
         status = ("KILLED" if outcome.signal else "FAILED" if outcome.failed else "FINISHED")
+        tracker.close_orphans(parent_id)
         tracker.log_artifact(parent_id, schema.A_RUNS, _runs_listing(sweep, runs))
         tracker.end_parent(parent_id, status, parent_metrics(
             the_plan, outcome, started, cluster, tracker, pool))
@@ -287,7 +288,7 @@ def _execute(sweep, the_plan, tracker, parent_id, pool, prov):
     executor = Executor(pool=pool, tracker=tracker, parent_id=parent_id, child_tags=child_tags,
                         spool=spool, max_retries=sweep.max_retries,
                         inflight_per_worker=sweep.cluster.inflight_per_worker,
-                        progress=Progress(len(the_plan.todo)))
+                        progress=Progress(len(the_plan.todo)), rerun=sweep.rerun)
     try:
         return executor.run(list(the_plan.todo))
     except Exception as exc:
@@ -323,6 +324,9 @@ def _recover(tracker, out) -> None:
     for pending in spool_mod.pending(tracker.store_dir / "spool", tracker.uri,
                                      tracker.experiment_name):
         if spool_mod.driver_alive(pending.header):
+            continue
+        pending = spool_mod.take(pending)  # two sweeps starting at once: one replays it
+        if pending is None:
             continue
         tracker.ensure_experiment()
         finished = tracker.finished_runs() if finished is None else finished
@@ -377,6 +381,7 @@ def parent_metrics(the_plan: Plan, outcome, started: float, cluster, tracker,
     return {"workers_ready_s": getattr(pool, "ready_seconds", 0.0),
             "runs_finished": outcome.finished, "runs_failed": len(outcome.failed),
             "runs_killed": outcome.killed, "runs_skipped": len(the_plan.skip),
+            "runs_elsewhere": outcome.elsewhere,
             "retries": outcome.retries, "worker_deaths": outcome.worker_deaths,
             "runs_cpu_s": outcome.cpu_seconds,
             "ray_start_s": cluster.start_seconds if cluster else 0.0,
@@ -440,6 +445,8 @@ def _summary(sweep, the_plan, outcome, tracker, parent_id, started, out) -> None
         parts.append(f"{len(outcome.failed)} failed")
     if outcome.killed:
         parts.append(f"{outcome.killed} killed")
+    if outcome.elsewhere:
+        parts.append(f"{outcome.elsewhere} run by another sweep")
     print(f"sweep {sweep.sweep_id} ({sweep.preset}): {len(sweep.specs)} runs: "
           f"{', '.join(parts)} in {wall:.1f} s; parent run {parent_id} in {tracker.uri}", file=out)
     if outcome.signal:

@@ -34,6 +34,9 @@ TAG_ATTEMPTS = "qlambda.attempts"  # how many times a child run was started
 TAG_WORKER = "qlambda.worker"  # host:pid of the actor that produced the result
 TAG_PACKAGES = "qlambda.packages"  # "numpy=... numba=... ray=..." on every child run
 TAG_DRIVER = "qlambda.driver"  # host:pid of the sweep's driver (finds stale RUNNING sweeps)
+TAG_HEARTBEAT = "qlambda.heartbeat"  # parent: epoch seconds of its driver's last sign of life
+HEARTBEAT_S = 30.0  # how often a driver renews its heartbeat (one tag write)
+LEASE_S = 180.0  # a claim whose driver gave no sign of life for this long is abandoned
 FINISHED, FAILED, KILLED, RUNNING = "FINISHED", "FAILED", "KILLED", "RUNNING"
 
 
@@ -55,6 +58,48 @@ def _http_defaults(timeout_s: float) -> None:
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", str(max(int(timeout_s), 30)))
 
 
+_SQLITE_TUNED = False
+
+
+def _tune_sqlite() -> None:
+    """Commit without an fsync per transaction on SQLite files in WAL mode
+    (synchronous=NORMAL: a crash of the process loses nothing; a power cut may lose the last
+    commits, which the spool and the resume query redo). A child run is three commits, so this
+    is most of the tracking cost of a short run. QLAMBDA_SQLITE_SYNC=full turns it off."""
+    global _SQLITE_TUNED
+    if _SQLITE_TUNED or os.environ.get("QLAMBDA_SQLITE_SYNC", "").lower() == "full":
+        return
+    from sqlalchemy import event
+    from sqlalchemy.engine import Engine
+
+    @event.listens_for(Engine, "checkout")
+    def _normal_sync(dbapi_conn, _record, _proxy):  # every SQLite connection of this process
+        if not type(dbapi_conn).__module__.startswith("sqlite3"):
+            return
+        cursor = dbapi_conn.cursor()
+        try:
+            if str(cursor.execute("PRAGMA journal_mode").fetchone()[0]).lower() == "wal":
+                cursor.execute("PRAGMA synchronous=NORMAL")
+        finally:
+            cursor.close()
+
+    _SQLITE_TUNED = True
+
+
+def _enable_wal(path: Path) -> None:
+    """WAL journal on the store (persistent, in the file): readers such as `mlflow ui` or
+    jobs.table1 no longer block the sweep's writes, and commits are cheaper."""
+    if os.environ.get("QLAMBDA_SQLITE_SYNC", "").lower() == "full":
+        return
+    import sqlite3
+
+    con = sqlite3.connect(path, timeout=30)
+    try:
+        con.execute("PRAGMA journal_mode=WAL")
+    finally:
+        con.close()
+
+
 def resolve_uri(opts: TrackingOptions, cwd: str | os.PathLike | None = None) -> tuple[str, Path]:
     """(tracking URI, absolute store dir); the default is a SQLite file in the store dir."""
     store = (Path(cwd or os.getcwd()) / opts.store_dir).resolve()
@@ -74,6 +119,7 @@ class Tracker:
         self.write_seconds = 0.0  # time spent in MLflow writes (reported on the parent run)
         self.retry_timeout_s = opts.retry_timeout_s  # lowered on the way out of a failed sweep
         self._client = None
+        self.parent_started_ms = 0  # start time of this sweep's parent run
         _http_defaults(opts.timeout_s)
 
     # --- connection ------------------------------------------------------------------
@@ -83,6 +129,8 @@ class Tracker:
             from mlflow.tracking import MlflowClient
 
             _quiet_mlflow()
+            if self.is_local_sqlite:
+                _tune_sqlite()
             self._client = MlflowClient(tracking_uri=self.uri)
         return self._client
 
@@ -157,6 +205,8 @@ class Tracker:
         processes creating a fresh SQLite store at once race in its migrations)."""
         if self.is_local_sqlite:
             self.store_dir.mkdir(parents=True, exist_ok=True)
+            # before MLflow creates the tables, so every connection sees WAL from the start
+            self._retry("enable WAL", lambda: _enable_wal(_sqlite_path(self.uri)))
         return self._retry("open experiment", lambda: self._experiment(create=True))
 
     # --- writes ------------------------------------------------------------------------
@@ -196,10 +246,11 @@ class Tracker:
     def start_parent(self, *, name: str, tags: dict[str, str], params: dict[str, Any],
                      artifacts: dict[str, Any]) -> str:
         tags = {**_source_tags(), **tags, TAG_DRIVER: _driver_id(),
-                schema.TAG_ROLE: schema.ROLE_SWEEP}
+                TAG_HEARTBEAT: f"{time.time():.0f}", schema.TAG_ROLE: schema.ROLE_SWEEP}
         run = self._write("create parent run", self.client.create_run, self.experiment_id,
                           tags=tags, run_name=name)
         run_id = run.info.run_id
+        self.parent_started_ms = run.info.start_time or 0
         try:
             self._batch(run_id, params=_params(params))
             for path, content in artifacts.items():
@@ -212,6 +263,10 @@ class Tracker:
                 pass
             raise
         return run_id
+
+    def heartbeat(self, run_id: str) -> None:
+        """Renew this driver's lease on the points it holds (see ``holder``)."""
+        self._write("heartbeat", self.client.set_tag, run_id, TAG_HEARTBEAT, f"{time.time():.0f}")
 
     def log_artifact(self, run_id: str, path: str, content: Any) -> None:
         if isinstance(content, str):
@@ -235,6 +290,73 @@ class Tracker:
         run = self._write("create child run", self.client.create_run, self.experiment_id,
                           tags=tags, run_name=spec.label())
         return run.info.run_id
+
+    # --- the lease: one driver per grid point --------------------------------------------
+    def holder(self, spec: RunSpec, run_id: str, parent_id: str, since_ms: int = 0):
+        """Our child run ``run_id`` claims ``spec``'s point: the other run that holds it
+        instead, or None if the point is ours. Two drivers running the same grid both create
+        their claim, then both look: the point belongs to a FINISHED run if there is one,
+        else to the oldest live claim (start time, then run id), so both reach the same
+        verdict without any lock. A claim is live while its sweep is RUNNING and its driver
+        shows signs of life (its process on this host, its heartbeat elsewhere). FINISHED runs
+        started before ``since_ms`` do not count (rerun=true redoes them on purpose)."""
+        runs = self._retry("look up claims", lambda: self.client.search_runs(
+            [self.experiment_id], f"tags.`{schema.TAG_RUN_KEY}` = '{spec.key}'",
+            max_results=100))
+        mine = next((r for r in runs if r.info.run_id == run_id), None)
+        ours = (mine.info.start_time or 0, run_id) if mine else (float("inf"), run_id)
+        rivals = [r for r in runs if r.info.run_id != run_id
+                  and r.data.tags.get(schema.TAG_PARENT) != parent_id
+                  and r.data.tags.get(schema.TAG_ROLE) == schema.ROLE_POINT]
+        done = [r for r in rivals if r.info.status == FINISHED
+                and (r.info.start_time or 0) >= since_ms]
+        if done:
+            return min(done, key=lambda r: r.info.start_time or 0)
+        older = sorted((r for r in rivals if r.info.status == RUNNING
+                        and ((r.info.start_time or 0), r.info.run_id) < ours),
+                       key=lambda r: ((r.info.start_time or 0), r.info.run_id))
+        return next((r for r in older if self.claim_live(r)), None)
+
+    def claim_live(self, run) -> bool:
+        """Is the RUNNING child run ``run`` held by a driver that is still at work?"""
+        if run.info.status != RUNNING:
+            return False
+        try:
+            parent = self.client.get_run(run.data.tags.get(schema.TAG_PARENT, ""))
+        except Exception:  # noqa: BLE001 - no parent run: nobody will finish it
+            return False
+        if parent.info.status != RUNNING:
+            return False
+        host, _, pid = parent.data.tags.get(TAG_DRIVER, "").rpartition(":")
+        if host == socket.gethostname() and pid.isdigit():
+            # a sweep of this very process that is not the current one ended long ago
+            if int(pid) == os.getpid() or not _pid_alive(int(pid)):
+                return False
+        beat = parent.data.tags.get(TAG_HEARTBEAT) or (parent.info.start_time or 0) / 1000
+        try:
+            return time.time() - float(beat) < LEASE_S
+        except ValueError:
+            return False
+
+    def run_status(self, run_id: str):
+        """The run (None if it is gone)."""
+        try:
+            return self.client.get_run(run_id)
+        except Exception:  # noqa: BLE001 - deleted, or a transient error: ask again later
+            return None
+
+    def withdraw(self, run_id: str) -> None:
+        """Give up a claim another driver holds: the run is deleted (never counted)."""
+        self._write("withdraw claim", self.client.delete_run, run_id)
+
+    def close_orphans(self, parent_id: str) -> int:
+        """Child runs of this sweep still RUNNING at its end (a create that a flaky server
+        applied although the call failed, and we retried): KILLED, so none claims to run."""
+        orphans = self.search(f"tags.`{schema.TAG_PARENT}` = '{parent_id}' "
+                              f"and attributes.status = '{RUNNING}'")
+        for run in orphans:
+            self._terminate(run.info.run_id, KILLED)
+        return len(orphans)
 
     def finish_child(self, run_id: str, spec: RunSpec, payload: dict[str, Any],
                      attempts: int) -> None:
@@ -314,8 +436,10 @@ class Tracker:
         for parent in self.search(f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}' "
                                   f"and attributes.status = '{RUNNING}'"):
             d_host, _, d_pid = parent.data.tags.get(TAG_DRIVER, "").rpartition(":")
-            if d_host != host or not d_pid.isdigit() or _pid_alive(int(d_pid)):
-                continue  # another host's driver, or one still alive: not ours to judge
+            if d_host != host or not d_pid.isdigit():
+                continue  # another host's driver: not ours to judge
+            if int(d_pid) != os.getpid() and _pid_alive(int(d_pid)):
+                continue  # a driver still alive (this process's own earlier sweeps are over)
             for child in self.search(f"tags.`{schema.TAG_PARENT}` = '{parent.info.run_id}' "
                                      f"and attributes.status = '{RUNNING}'"):
                 self._terminate(child.info.run_id, KILLED)

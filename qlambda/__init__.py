@@ -4,6 +4,7 @@ The pure core: mazes, learners and the paper's experiment loop. It imports neith
 MLflow nor Hydra; jobs/ wires it to them.
 """
 
+from . import _cache  # noqa: F401  (first: points numba's cache at this source's folder)
 from .experiment import RESULTS_VERSION, RunResult, Schedule, run_learner, run_one, warm_up
 from .learners import KINDS, Learner, make_learner
 from .maze import ACTION_NAMES, Maze, generate_maze, generate_mazes, shortest_path

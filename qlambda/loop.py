@@ -8,21 +8,37 @@ step) and the kernels run without reference counting (``_nrt=False``: they alloc
 nothing), each compiled once and cached on disk.
 """
 
+import itertools
+
 import numpy as np
 from numba import njit
 
 from . import rng
 from .learners import fast, naive, pw, q
 
+# The 24 orders of four actions: taking the first maximum in a uniformly drawn order breaks
+# ties uniformly at random in one pass (counting ties first made selection twice as slow).
+ORDERS_OF_FOUR = np.array(list(itertools.permutations(range(4))), dtype=np.int64)
+
 
 @njit(cache=True, inline="always")
 def greedy_action(Q, s, n_actions, u):
     """argmax_a Q(s, a), ties broken uniformly at random by u, a uniform number in [0, 1).
 
-    u is drawn by the caller so the common case (one best action) has no call in it.
+    u is drawn by the caller so the common case has no call in it.
     """
     base = s * n_actions
-    best = Q[base]
+    if n_actions == 4:  # the mazes: first maximum in a random order
+        order = np.int64(u * 24)
+        arg = ORDERS_OF_FOUR[order, 0]
+        best = Q[base + arg]
+        for i in range(1, 4):
+            b = ORDERS_OF_FOUR[order, i]
+            if Q[base + b] > best:
+                best = Q[base + b]
+                arg = b
+        return arg
+    best = Q[base]  # any other action count: count the ties, then pick one of them
     arg = 0
     for b in range(1, n_actions):
         if Q[base + b] > best:
@@ -73,8 +89,8 @@ def update(kind, Q, F, I, H, G, C, s, a, r, s_next, terminal):
         naive.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
 
 
-@njit(cache=True, _nrt=False, error_model="numpy")
-def run_block(kind, st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
+@njit(cache=True, inline="always")
+def run_steps(kind, st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
               p_start, p_end, step_reward, goal_reward, episodic, s):
     """Run steps [t_begin, t_begin + n_steps) from state s; return (reward, goals, s)."""
     Q, F, I, H, G, C = st
@@ -101,8 +117,8 @@ def run_block(kind, st, next_state, start, goal, state_rng, t_begin, n_steps, to
     return reward, goals, s
 
 
-@njit(cache=True, _nrt=False, error_model="numpy")
-def replay(kind, st, states, actions, rewards, next_states, terminals):
+@njit(cache=True, inline="always")
+def replay_steps(kind, st, states, actions, rewards, next_states, terminals):
     """Feed a recorded experience sequence to a learner, exactly as Learner.update does one
     experience at a time."""
     Q, F, I, H, G, C = st
@@ -110,3 +126,70 @@ def replay(kind, st, states, actions, rewards, next_states, terminals):
         prepare(kind, Q, F, I, H, G, C, states[i])
         update(kind, Q, F, I, H, G, C, states[i], actions[i], rewards[i], next_states[i],
                terminals[i])
+
+
+# One compiled kernel per learner kind, each inlining run_steps with its kind as a constant,
+# so the compiler drops the other kinds' code (one kernel for all, choosing by a variable,
+# ran Fast Q(lambda) twice as slow). Module-level functions, so numba caches them on disk.
+@njit(cache=True, _nrt=False, error_model="numpy")
+def run_block_q(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
+                p_start, p_end, step_reward, goal_reward, episodic, s):
+    return run_steps(q.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
+                     total_steps, p_start, p_end, step_reward, goal_reward, episodic, s)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def run_block_pw(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
+                 p_start, p_end, step_reward, goal_reward, episodic, s):
+    return run_steps(pw.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
+                     total_steps, p_start, p_end, step_reward, goal_reward, episodic, s)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def run_block_fast(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
+                   p_start, p_end, step_reward, goal_reward, episodic, s):
+    return run_steps(fast.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
+                     total_steps, p_start, p_end, step_reward, goal_reward, episodic, s)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def run_block_naive(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
+                    p_start, p_end, step_reward, goal_reward, episodic, s):
+    return run_steps(naive.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
+                     total_steps, p_start, p_end, step_reward, goal_reward, episodic, s)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def replay_q(st, states, actions, rewards, next_states, terminals):
+    replay_steps(q.KIND, st, states, actions, rewards, next_states, terminals)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def replay_pw(st, states, actions, rewards, next_states, terminals):
+    replay_steps(pw.KIND, st, states, actions, rewards, next_states, terminals)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def replay_fast(st, states, actions, rewards, next_states, terminals):
+    replay_steps(fast.KIND, st, states, actions, rewards, next_states, terminals)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def replay_naive(st, states, actions, rewards, next_states, terminals):
+    replay_steps(naive.KIND, st, states, actions, rewards, next_states, terminals)
+
+
+_RUN_BLOCK = {q.KIND: run_block_q, pw.KIND: run_block_pw, fast.KIND: run_block_fast,
+              naive.KIND: run_block_naive}
+_REPLAY = {q.KIND: replay_q, pw.KIND: replay_pw, fast.KIND: replay_fast,
+           naive.KIND: replay_naive}
+
+
+def run_block(kind, st, *args):
+    """The whole-run loop of learner `kind` for one block (see run_steps)."""
+    return _RUN_BLOCK[kind](st, *args)
+
+
+def replay(kind, st, *experience):
+    """Replay recorded experience into learner `kind` (see replay_steps)."""
+    _REPLAY[kind](st, *experience)

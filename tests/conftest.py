@@ -262,3 +262,51 @@ def assert_one_line_error(stderr: str, *needles: str) -> None:
     assert "Traceback" not in stderr, f"a traceback leaked:\n{stderr}"
     for needle in needles:
         assert needle in lines[0], f"the error does not name {needle!r}: {lines[0]}"
+
+
+# --- what every fault test asserts on the store ----------------------------------------------
+COMPARED = ("final_performance", "total_performance", "goals", "updates_per_step",
+            "optimum_final")  # every recorded number except CPU time, which no rerun repeats
+
+
+def undisturbed(specs) -> dict[str, dict[str, float]]:
+    """The metrics each point gets when nothing goes wrong: run here, in this process (the
+    core gives the same bits in any process)."""
+    from jobs.worker import WorkerCore
+
+    core, out = WorkerCore(), {}
+    for spec in specs:
+        payload = core.run(spec.to_dict())
+        result = payload["result"]
+        out[spec.key] = {"final_performance": result["final_performance"],
+                         "total_performance": result["total_performance"],
+                         "goals": float(result["goals"]),
+                         "updates_per_step": result["updates_per_step"],
+                         "optimum_final": payload["optimum"]}
+    return out
+
+
+def assert_store_holds_grid(uri: str, specs, experiment: str = "qlambda",
+                            reference: dict | None = None) -> list:
+    """The store holds the grid, whatever happened: one FINISHED child run per grid point,
+    no point twice, nothing outside the grid, no child run left RUNNING, and every run's
+    metrics equal to an undisturbed run of its point. Returns the FINISHED runs."""
+    from jobs import schema
+
+    points = runs_in(uri, experiment, role=schema.ROLE_POINT)
+    running = [r.data.tags.get(schema.TAG_RUN_KEY) for r in points if r.info.status == "RUNNING"]
+    assert not running, f"child runs left RUNNING for points {running}"
+    finished = [r for r in points if r.info.status == "FINISHED"]
+    keys = [r.data.tags[schema.TAG_RUN_KEY] for r in finished]
+    twice = sorted({k for k in keys if keys.count(k) > 1})
+    assert not twice, f"points with more than one FINISHED run: {twice}"
+    grid = {s.key for s in specs}
+    assert set(keys) == grid, (f"FINISHED keys differ from the grid: missing "
+                               f"{sorted(grid - set(keys))}, extra {sorted(set(keys) - grid)}")
+    reference = reference if reference is not None else undisturbed(specs)
+    for run in finished:
+        key = run.data.tags[schema.TAG_RUN_KEY]
+        got = {m: run.data.metrics.get(m) for m in COMPARED}
+        assert got == reference[key], (f"point {key}: recorded metrics {got} differ from an "
+                                       f"undisturbed run {reference[key]}")
+    return finished

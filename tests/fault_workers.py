@@ -1,15 +1,20 @@
 """A WorkerCore with injected faults, for the failure tests (Ray workers import it from tests/).
 
 Which runs fail is read from ``$QLAMBDA_TEST_FAULTS/plan.json`` (set for the workers by the
-``ray_local`` fixture): {"raise_always": [key, ...], "raise_once": [...], "exit_once": [...]}.
-"once" is remembered by marker files beside the plan, so it holds across actors and their
-replacements. No plan file: an ordinary worker.
+``ray_local`` fixture): {"raise_always": [key, ...], "raise_once": [...], "exit_once": [...],
+"stall_once": [...], "delay_s": 0.5}. "once" is remembered by marker files beside the plan,
+so it holds across actors and their replacements. Every run announces itself in
+``running-<key>`` (the actor's pid), so a test can SIGKILL the process that runs a given
+point; a "stall_once" point then sleeps instead of finishing (the kill lands mid-run), and
+"delay_s" stretches every run (a sweep long enough to break the store under it). No plan
+file: an ordinary worker.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 from jobs.grid import RunSpec
@@ -23,7 +28,7 @@ def fault_dir() -> Path:
 def set_faults(**faults: list[str]) -> None:
     directory = fault_dir()
     directory.mkdir(parents=True, exist_ok=True)
-    for marker in directory.glob("done-*"):
+    for marker in [*directory.glob("done-*"), *directory.glob("running-*")]:
         marker.unlink()
     (directory / "plan.json").write_text(json.dumps(faults))
 
@@ -47,4 +52,16 @@ class FaultyWorker(WorkerCore):
             raise RuntimeError(f"injected transient failure for {key}")
         if key in plan.get("exit_once", []) and _once("exit", key):
             os._exit(1)  # the actor's process dies mid-run, as in a segfault or an OOM kill
+        if plan:
+            (fault_dir() / f"running-{key}").write_text(str(os.getpid()))
+        if key in plan.get("stall_once", []) and _once("stall", key):
+            time.sleep(600)  # until the test kills this process
+        time.sleep(float(plan.get("delay_s", 0.0)))
         return super().run(spec_dict)
+
+
+def running_pid(key: str) -> int | None:
+    """The pid of the actor process that started the run of ``key`` (None: not yet)."""
+    path = fault_dir() / f"running-{key}"
+    text = path.read_text().strip() if path.exists() else ""
+    return int(text) if text else None

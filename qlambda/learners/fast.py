@@ -64,19 +64,18 @@ def delta_slot(trial):
 def local_update(Q, F, I, G, node, now, delta_now):
     """Local Update(s, a): bring Q(s, a) up to date with Delta (= delta_now in trial now).
 
-    A SAP without a trace (l' = 0) has nothing pending, so its delta and trial are left
-    as they are; they are set when a trace starts (GU line 8).
+    Written without branches (a SAP with no trace adds 0 and a stale trial is a select):
+    whether a SAP has a trace is a coin flip the processor cannot predict.
     """
+    last = np.int64(F[node, F_TRIAL])
+    delta_then = G[delta_slot(last)]  # Delta_M of the SAP's trial M (= delta_now if M = now)
     scaled_trace = F[node, F_SCALED_TRACE]
-    if scaled_trace != 0.0:
-        last = np.int64(F[node, F_TRIAL])
-        delta_then = delta_now if last == now else G[delta_slot(last)]  # Delta_M, M = trial
-        # LU line 1: Q(s, a) += alpha_k(s, a) (Delta_M - delta(s, a)) l'(s, a)
-        Q[node] += F[node, F_ALPHA] * (delta_then - F[node, F_DELTA]) * scaled_trace
-        if last != now:  # multi-trial: the old trial's trace ended with it
-            F[node, F_SCALED_TRACE] = 0.0
-            F[node, F_TRIAL] = now
-        F[node, F_DELTA] = delta_now  # LU line 2: delta(s, a) <- Delta
+    # LU line 1: Q(s, a) += alpha_k(s, a) (Delta_M - delta(s, a)) l'(s, a)
+    Q[node] += F[node, F_ALPHA] * (delta_then - F[node, F_DELTA]) * scaled_trace
+    # multi-trial: a trace from an earlier trial ended with it
+    F[node, F_SCALED_TRACE] = scaled_trace if last == now else 0.0
+    F[node, F_TRIAL] = now
+    F[node, F_DELTA] = delta_now  # LU line 2: delta(s, a) <- Delta
 
 
 @njit(cache=True, inline="always")
@@ -84,13 +83,6 @@ def local_update_now(Q, F, I, G, C, node):
     """Local Update(s, a) with the current trial's Delta."""
     now = C[C_TRIAL]
     local_update(Q, F, I, G, node, now, G[delta_slot(now)])
-
-
-@njit(cache=True, inline="always")
-def start_trace(F, I, G, C, node):
-    """A trace starting from 0 collects from the Delta of now on."""
-    F[node, F_DELTA] = G[delta_slot(C[C_TRIAL])]
-    F[node, F_TRIAL] = C[C_TRIAL]
 
 
 @njit(cache=True, inline="always")
@@ -130,11 +122,8 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
                 local_update_now(Q, F, I, G, C, s * n_actions + b)
             F[s * n_actions + b, F_SCALED_TRACE] = 0.0
         C[C_UPDATES] += n_actions - 1
-        start_trace(F, I, G, C, current)
         F[current, F_SCALED_TRACE] = 1.0 / phi
     else:
-        if F[current, F_SCALED_TRACE] == 0.0:
-            start_trace(F, I, G, C, current)
         F[current, F_SCALED_TRACE] += 1.0 / phi  # GU line 8: l'(s_t, a_t) += 1/phi_t
     if not H[H_MEMBER, current]:  # addendum: (s_t, a_t) joins H, by its own flag (trap 4)
         history_insert(H, current)

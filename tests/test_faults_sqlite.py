@@ -1,0 +1,58 @@
+"""SQLite contention: another process holding the default store's file locked (an exclusive
+transaction, as a long `mlflow gc` or a careless script would) for a few seconds in the
+middle of a sweep does not crash it; its writes wait, and every run lands."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from conftest import SMOKE, assert_store_holds_grid, runs_in, wait_for
+from fault_workers import FaultyWorker, set_faults
+
+from jobs import schema
+from jobs import sweep as sweep_mod
+
+pytestmark = pytest.mark.usefixtures("ray_local")
+HOLD_S = 4.0
+LOCKER = """import sqlite3, sys, time
+con = sqlite3.connect(sys.argv[1], timeout=60, isolation_level=None)
+con.execute("BEGIN EXCLUSIVE")
+print("locked", flush=True)
+time.sleep(float(sys.argv[2]))
+con.execute("COMMIT")
+"""
+
+
+def test_store_locked_by_another_process_does_not_crash_the_sweep(tmp_store):
+    sweep = sweep_mod.load_sweep([*SMOKE, "seeds=[0,1]", *tmp_store.overrides])
+    set_faults(delay_s=0.3)
+    seen: dict = {}
+
+    def lock_the_store():
+        def first():
+            try:
+                return sum(r.info.status == "FINISHED"
+                           for r in runs_in(tmp_store.uri, role=schema.ROLE_POINT))
+            except Exception:  # noqa: BLE001 - the store is being created
+                return 0
+
+        seen["finished_before"] = wait_for(first, 120, "the first recorded run")
+        locker = subprocess.Popen([sys.executable, "-c", LOCKER,
+                                   str(tmp_store.dir / "mlflow.db"), str(HOLD_S)],
+                                  stdout=subprocess.PIPE, text=True)
+        assert locker.stdout.readline().strip() == "locked"
+        started = time.monotonic()
+        locker.wait(60)
+        seen["held_s"] = time.monotonic() - started
+
+    thread = threading.Thread(target=lock_the_store, daemon=True)
+    thread.start()
+    assert sweep_mod.run_sweep(sweep, worker_cls=FaultyWorker) == 0, "the sweep completes"
+    thread.join(60)
+    assert seen.get("held_s", 0) >= HOLD_S, f"the store was held locked: {seen}"
+    assert seen["finished_before"] < len(sweep.specs), "the lock hit the middle of the sweep"
+    assert_store_holds_grid(tmp_store.uri, sweep.specs)
