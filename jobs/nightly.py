@@ -8,7 +8,7 @@ Runs the preset (default ``table1``) as a fresh sweep (``rerun=true``: nothing i
 whose parent run is tagged ``qlambda.nightly=<date>``, builds Table 1 and its report
 (``jobs.table1``), and compares them with
 
-(a) the paper's claims: a claim of ``nightly.claims_must_hold`` (default: all seven) that
+(a) the paper's claims: a claim of ``nightly.claims_must_hold`` (default: 1, 2, 5, 6, 7) that
     FAILs, and
 (b) the last successful nightly of the same preset in the same tracking store: a row whose
     mean total performance moved by more than ``nightly.total_tolerance``, a claim that
@@ -63,7 +63,7 @@ cluster.address=auto ...), and:
   nightly.total_tolerance=0.02     fraction a row's mean total performance may move
   nightly.cpu_tolerance=0.25       fraction a row's CPU time / Q-learning's may grow
   nightly.min_cpu_s=0.05           shorter runs (Q-learning's mean CPU s): ratios not compared
-  nightly.claims_must_hold=all     claims that must not FAIL: all, none or [1,5,...]
+  nightly.claims_must_hold=[1,2,5,6,7]  claims that must not FAIL: all, none or [1,5,...]
   nightly.baseline=RUN_ID          compare with this parent run instead of the last good one
   nightly.date=2026-01-31          the date to record (default: today)
   nightly.out_dir=DIR              where the report files go

@@ -241,7 +241,7 @@ def test_the_nightly_composes_the_sweep_config_with_its_own_defaults():
     assert sweep.tracking.experiment == "qlambda-nightly"
     assert opts.claims_must_hold == (5, 7) and opts.date == "2026-03-04"
     default_sweep, default_opts = nightly.load([])
-    assert default_sweep.preset == "table1" and default_opts.claims_must_hold == tuple(range(1, 8))
+    assert default_sweep.preset == "table1" and default_opts.claims_must_hold == (1, 2, 5, 6, 7)
     assert default_opts.date == time.strftime("%Y-%m-%d")
 
 

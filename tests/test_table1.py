@@ -84,7 +84,8 @@ def record_point(client, exp, parent, algorithm, lam, beta, maze_index, seed, *,
             schema.TAG_RESULTS_VERSION: str(results_version or qlambda.RESULTS_VERSION)}
     run_id = client.create_run(exp, tags=tags, run_name=f"{system} maze {maze_index}").info.run_id
     params = dict(algorithm=algorithm, lam=lam, beta=beta, gamma=0.99, alpha0=1.0, cutoff=0.01,
-                  rescale_threshold=1e-6, trace="accumulating", maze_index=maze_index,
+                  rescale_threshold=1e-6, trace="accumulating", trace_floor=None,
+                  pw_rate="own", maze_index=maze_index,
                   maze_seed=0, maze_size=SIZE, maze_blocked=0.2,
                   shortest_path=maze.shortest_path, steps=STEPS, seed=seed,
                   monitor_every=BLOCK, final_window=BLOCK)
