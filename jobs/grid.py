@@ -317,19 +317,21 @@ def parse_sweep(config: Mapping[str, Any]) -> Sweep:
     if not seeds:
         raise UserError("the grid is empty: seeds=[]")
     _core_accepts(systems, run, seeds[0])
+    max_runs, confirm = top.int("max_runs", 1), top.bool("confirm")
+    n_runs = len(mazes) * len(systems) * len(seeds)  # before expanding: a typo may mean 10^6
+    if n_runs > max_runs and not confirm:
+        raise UserError(f"the grid has {n_runs} runs, more than max_runs={max_runs}; "
+                        "pass confirm=true to run it anyway")
     specs = _expand(mazes, systems, run, seeds)
     sweep = Sweep(
         preset=top.str("preset"), specs=specs,
         tracking=_tracking(_Section(top.raw("tracking"), "tracking", TRACKING_KEYS)),
         cluster=_cluster(_Section(top.raw("cluster"), "cluster", CLUSTER_KEYS)),
         rerun=top.bool("rerun"), dry_run=top.bool("dry_run"),
-        max_retries=top.int("max_retries", 0, 100), max_runs=top.int("max_runs", 1),
-        confirm=top.bool("confirm"), report=top.bool("report"), debug=top.bool("debug"),
+        max_retries=top.int("max_retries", 0, 100), max_runs=max_runs,
+        confirm=confirm, report=top.bool("report"), debug=top.bool("debug"),
         config=dict(config),
     )
-    if len(specs) > sweep.max_runs and not sweep.confirm:
-        raise UserError(f"the grid has {len(specs)} runs, more than max_runs={sweep.max_runs}; "
-                        "pass confirm=true to run it anyway")
     return sweep
 
 

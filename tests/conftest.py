@@ -310,3 +310,11 @@ def assert_store_holds_grid(uri: str, specs, experiment: str = "qlambda",
         assert got == reference[key], (f"point {key}: recorded metrics {got} differ from an "
                                        f"undisturbed run {reference[key]}")
     return finished
+
+
+def pytest_sessionstart(session):
+    """Compile the numba kernels once, before any test: on a fresh checkout the cache is empty,
+    and every Ray actor or subprocess started before it fills would compile them again."""
+    import qlambda
+
+    qlambda.warm_up()
