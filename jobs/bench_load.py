@@ -44,7 +44,7 @@ def grid_overrides(args: argparse.Namespace) -> list[str]:
     seeds = max(1, args.runs // (5 * MAZES))
     return ["experiment=smoke", "preset=load", "report=false", f"maze.count={MAZES}",
             f"seeds=[{','.join(map(str, range(seeds)))}]", *SYSTEMS,
-            f"run.steps={args.steps}", "run.monitor_every=1000", "run.final_window=1000",
+            f"run.steps={args.steps}", "run.monitor_every=10000", "run.final_window=10000",
             f"cluster.num_cpus={args.workers}", *args.overrides]
 
 

@@ -32,6 +32,7 @@ from jobs.tracking import FAILED, FINISHED, HEARTBEAT_S, KILLED, RUNNING, Tracke
 
 WAIT_S = 0.25  # the loop's tick: how fast it notices a signal with nothing finishing
 DEFERRED_POLL_S = 1.0  # how often points another driver holds are looked at again
+RIVALS_POLL_S = 2.0  # how often a driver alone looks for another sweep on its experiment
 
 
 # --- the cluster -------------------------------------------------------------------------
@@ -257,6 +258,12 @@ class Task:
     run_id: str | None = None
     attempts: int = 0
     error: str = ""
+    key: str = ""  # spec.key, hashed once (it is asked for a dozen times per run)
+    spec_dict: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.key = self.key or self.spec.key
+        self.spec_dict = self.spec_dict or self.spec.to_dict()
 
 
 @dataclass
@@ -323,6 +330,8 @@ class Executor:
         self.out = Outcome()
         self._signal: int | None = None
         self._polled = self._beat = time.monotonic()
+        self.concurrent = False  # another sweep is (or was) at work: check every claim
+        self._rivals_polled = float("-inf")
 
     # --- signals: the first stops the sweep cleanly, a second one forces it ------------
     def _on_signal(self, signum: int, frame: Any) -> None:
@@ -342,6 +351,11 @@ class Executor:
         self.queue.extend(Task(s) for s in specs)
         previous = self._install_signals()
         try:
+            if self._poll_rivals():
+                # a newcomer: wait until every running driver has seen our parent run (they
+                # poll every RIVALS_POLL_S), so any claim they made unchecked is older than
+                # ours and our checks find it
+                time.sleep(RIVALS_POLL_S + 1.0)
             while (self.queue or self.inflight or self.deferred) and self._signal is None:
                 self._dispatch()
                 starting = self.pool.starting()
@@ -383,25 +397,38 @@ class Executor:
             self.progress.update(self.out.finished + len(self.out.failed) + self.out.elsewhere,
                                  len(self.inflight), len(self.out.failed))
 
+    def _poll_rivals(self) -> bool:
+        """Look for another sweep on the experiment (at most every RIVALS_POLL_S); once one
+        is seen, every claim of this sweep is checked."""
+        if not self.concurrent and time.monotonic() - self._rivals_polled >= RIVALS_POLL_S:
+            self._rivals_polled = time.monotonic()
+            self.concurrent = self.tracker.rivals(self.parent_id)
+        return self.concurrent
+
     def _claim(self, task: Task) -> bool:
         """Create the point's child run; False if another driver holds the point (our claim
         is withdrawn, and the point waits in ``deferred`` or is done already)."""
+        concurrent = self._poll_rivals()  # before creating: a claim unchecked is older
         run_id = self.tracker.start_child(task.spec, self.parent_id, self.child_tags)
+        if not concurrent:
+            task.run_id = run_id
+            self.open[task.key] = task
+            return True
         holder = self.tracker.holder(task.spec, run_id, self.parent_id, self.since_ms)
         if holder is None:
             task.run_id = run_id
-            self.open[task.spec.key] = task
+            self.open[task.key] = task
             return True
         self.tracker.withdraw(run_id)
         if holder.info.status == FINISHED:
             self._elsewhere(task, holder.info.run_id)
         else:
-            self.deferred[task.spec.key] = (task, holder.info.run_id)
+            self.deferred[task.key] = (task, holder.info.run_id)
         return False
 
     def _elsewhere(self, task: Task, run_id: str) -> None:
         self.out.elsewhere += 1
-        self.out.runs[task.spec.key] = {"run_id": run_id, "status": FINISHED, "skipped": True,
+        self.out.runs[task.key] = {"run_id": run_id, "status": FINISHED, "skipped": True,
                                         "elsewhere": True}
 
     def _poll_deferred(self) -> None:
@@ -425,7 +452,7 @@ class Executor:
             if task.run_id is None and not self._claim(task):
                 continue  # another driver holds this point
             task.attempts += 1
-            ref = slot.handle.run.remote(task.spec.to_dict())
+            ref = slot.handle.run.remote(task.spec_dict)
             self.inflight[ref] = (task, slot)
             slot.inflight += 1
 
@@ -449,19 +476,19 @@ class Executor:
         except ray.exceptions.RayError as exc:  # object lost, out of memory, ...: try again
             self._retry(task, f"{type(exc).__name__}: {_first_line(exc)}", str(exc))
             return
-        if payload.get("key") != task.spec.key:
+        if payload.get("key") != task.key:
             self._fail(task, f"the worker computed run key {payload.get('key')} for a spec "
-                             f"whose key here is {task.spec.key} (does the cluster run another "
+                             f"whose key here is {task.key} (does the cluster run another "
                              "qlambda RESULTS_VERSION?)", "")
             return
-        self.spool.add(task.spec.key, task.run_id, task.spec.to_dict(), payload, task.attempts)
+        self.spool.add(task.key, task.run_id, task.spec_dict, payload, task.attempts)
         self._dispatch()  # keep the actor busy while we log
         self.tracker.finish_child(task.run_id, task.spec, payload, task.attempts)
-        self.spool.logged(task.spec.key)
-        self.open.pop(task.spec.key, None)
+        self.spool.logged(task.key)
+        self.open.pop(task.key, None)
         self.out.finished += 1
         self.out.cpu_seconds += float(payload["result"].get("cpu_time_s", 0.0))
-        self.out.runs[task.spec.key] = {"run_id": task.run_id, "status": FINISHED}
+        self.out.runs[task.key] = {"run_id": task.run_id, "status": FINISHED}
 
     def _retry(self, task: Task, error: str, details: str) -> None:
         task.error = error
@@ -473,9 +500,9 @@ class Executor:
 
     def _fail(self, task: Task, error: str, details: str) -> None:
         self.tracker.fail_child(task.run_id, task.spec, error, details, task.attempts)
-        self.open.pop(task.spec.key, None)
-        self.out.failed.append(f"{task.spec.label()} ({task.spec.key}): {error}")
-        self.out.runs[task.spec.key] = {"run_id": task.run_id, "status": FAILED}
+        self.open.pop(task.key, None)
+        self.out.failed.append(f"{task.spec.label()} ({task.key}): {error}")
+        self.out.runs[task.key] = {"run_id": task.run_id, "status": FAILED}
 
     def _stop(self) -> None:
         """Interrupted: record results that already arrived, stop the actors, and mark every
@@ -492,7 +519,7 @@ class Executor:
         for task in list(self.open.values()):
             self.tracker.kill_child(task.run_id, task.spec)
             self.out.killed += 1
-            self.out.runs[task.spec.key] = {"run_id": task.run_id, "status": KILLED}
+            self.out.runs[task.key] = {"run_id": task.run_id, "status": KILLED}
         self.open.clear()
 
     def _abandon(self) -> None:

@@ -120,6 +120,7 @@ class Tracker:
         self.retry_timeout_s = opts.retry_timeout_s  # lowered on the way out of a failed sweep
         self._client = None
         self.parent_started_ms = 0  # start time of this sweep's parent run
+        self.planned_ms = 0  # when the resume query ran
         _http_defaults(opts.timeout_s)
 
     # --- connection ------------------------------------------------------------------
@@ -317,6 +318,21 @@ class Tracker:
                        key=lambda r: ((r.info.start_time or 0), r.info.run_id))
         return next((r for r in older if self.claim_live(r)), None)
 
+    def rivals(self, parent_id: str) -> bool:
+        """Is another sweep at work on this experiment (RUNNING with a live driver), or did
+        one end since this sweep planned? Only then are claims checked (``holder``): one
+        query per poll instead of one per run."""
+        sweep = f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}'"
+        running = self._retry("look up sweeps", lambda: self.client.search_runs(
+            [self.experiment_id], f"{sweep} and attributes.status = '{RUNNING}'",
+            max_results=100))
+        if any(r.info.run_id != parent_id and self.sweep_live(r) for r in running):
+            return True
+        ended = self._retry("look up sweeps", lambda: self.client.search_runs(
+            [self.experiment_id], f"{sweep} and attributes.end_time >= {self.planned_ms}",
+            max_results=1))
+        return bool(ended)
+
     def claim_live(self, run) -> bool:
         """Is the RUNNING child run ``run`` held by a driver that is still at work?"""
         if run.info.status != RUNNING:
@@ -325,6 +341,10 @@ class Tracker:
             parent = self.client.get_run(run.data.tags.get(schema.TAG_PARENT, ""))
         except Exception:  # noqa: BLE001 - no parent run: nobody will finish it
             return False
+        return self.sweep_live(parent)
+
+    def sweep_live(self, parent) -> bool:
+        """Is the sweep of parent run ``parent`` RUNNING, its driver showing signs of life?"""
         if parent.info.status != RUNNING:
             return False
         host, _, pid = parent.data.tags.get(TAG_DRIVER, "").rpartition(":")
@@ -406,6 +426,7 @@ class Tracker:
 
     def finished_runs(self) -> dict[str, str]:
         """run key -> run id of every FINISHED child run (the resume query)."""
+        self.planned_ms = _now_ms()  # sweeps that end after this may have done our points
         found: dict[str, str] = {}
         flt = (f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_POINT}' "
                f"and attributes.status = '{FINISHED}'")

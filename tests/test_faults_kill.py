@@ -89,7 +89,8 @@ def test_driver_killed_mid_sweep_is_resumed_by_the_next_invocation(tmp_path):
         proc.wait()
     at_kill = statuses(uri)
     kept = {k for k, v in at_kill.items() if "FINISHED" in v}
-    left_running = {k for k, v in at_kill.items() if "RUNNING" in v}
+    left_running = {r.info.run_id for r in runs_in(uri, role=schema.ROLE_POINT)
+                    if r.info.status == "RUNNING"}
     assert 0 < len(kept) < len(sweep.specs), f"the kill must land mid-sweep: {at_kill}"
     dead_parent = runs_in(uri, role=schema.ROLE_SWEEP)[0]
     assert dead_parent.info.status == "RUNNING", "a SIGKILLed driver cannot end its parent run"
@@ -102,10 +103,12 @@ def test_driver_killed_mid_sweep_is_resumed_by_the_next_invocation(tmp_path):
     assert kept_ids <= {r.info.run_id for r in runs}, "runs finished before the kill are kept"
     parents = {r.info.run_id: r.info.status for r in runs_in(uri, role=schema.ROLE_SWEEP)}
     assert parents[dead_parent.info.run_id] == "KILLED", "the dead driver's parent is KILLED"
-    after = statuses(uri)
-    for key in left_running:
-        assert "KILLED" in after[key], f"{key}: its RUNNING run of the dead driver is KILLED"
     replayed = re.search(r"recorded (\d+) result\(s\) left unrecorded", again.stdout)
-    skipped = len(kept) + (int(replayed.group(1)) if replayed else 0)
+    replayed = int(replayed.group(1)) if replayed else 0
+    after = {r.info.run_id: r.info.status for r in runs_in(uri, role=schema.ROLE_POINT)}
+    ended = sorted(after[run_id] for run_id in left_running)
+    assert ended == ["FINISHED"] * replayed + ["KILLED"] * (len(left_running) - replayed), \
+        f"the dead driver's RUNNING runs: its spooled results FINISHED, the rest KILLED: {ended}"
+    skipped = len(kept) + replayed
     assert f"{len(sweep.specs) - skipped} finished, {skipped} skipped" in again.stdout, \
         f"finished (and spooled) points are skipped, not redone: {again.stdout}"

@@ -68,7 +68,7 @@ def check_cli(argv: list[str], capsys, cwd: Path) -> int:
 
 
 @FAST
-@given(st.lists(st.one_of(OVERRIDE, ODD), min_size=1, max_size=4))
+@given(overrides=st.lists(st.one_of(OVERRIDE, ODD), min_size=1, max_size=4))
 def test_generated_overrides_plan_a_sweep_or_fail_in_one_line(overrides, capsys, monkeypatch):
     monkeypatch.delenv("QLAMBDA_DEBUG", raising=False)
     with tempfile.TemporaryDirectory() as tmp:
@@ -86,7 +86,7 @@ YAML = st.one_of(TEXT, st.sampled_from([
 
 
 @FAST
-@given(YAML)
+@given(text=YAML)
 def test_a_user_config_dir_with_broken_yaml_fails_in_one_line(text, capsys, monkeypatch):
     monkeypatch.delenv("QLAMBDA_DEBUG", raising=False)
     with tempfile.TemporaryDirectory() as conf, tempfile.TemporaryDirectory() as tmp:
