@@ -93,7 +93,7 @@ def pending(directory: Path, tracking_uri: str, experiment: str) -> Iterator[Pen
         return
     for path in sorted(directory.glob(f"*{SUFFIX}")):
         taker = path.name[:-len(SUFFIX)].partition(".")[2]
-        if taker.isdigit() and int(taker) != os.getpid() and _alive(int(taker)):
+        if taker.isdigit() and int(taker) != os.getpid() and pid_alive(int(taker)):
             continue  # another sweep on this host is replaying it right now
         try:
             spool = read(path)
@@ -112,10 +112,11 @@ def driver_alive(header: dict[str, Any]) -> bool:
     host, _, pid = str(header.get("driver", "")).rpartition(":")
     if host != socket.gethostname() or not pid.isdigit():
         return False  # another host's spool was copied here on purpose: replay it
-    return int(pid) != os.getpid() and _alive(int(pid))  # our own pid: an earlier sweep, over
+    return int(pid) != os.getpid() and pid_alive(int(pid))  # our own pid: an earlier sweep, over
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process of this host with this PID exists (signal 0 probes, sends nothing)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

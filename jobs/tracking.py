@@ -26,6 +26,7 @@ import numpy as np
 from jobs import schema
 from jobs.errors import UserError
 from jobs.grid import RunSpec, TrackingOptions
+from jobs.spool import pid_alive
 
 T = TypeVar("T")
 BATCH = 1000  # MLflow's limit of metrics per log_batch call
@@ -350,7 +351,7 @@ class Tracker:
         host, _, pid = parent.data.tags.get(TAG_DRIVER, "").rpartition(":")
         if host == socket.gethostname() and pid.isdigit():
             # a sweep of this very process that is not the current one ended long ago
-            if int(pid) == os.getpid() or not _pid_alive(int(pid)):
+            if int(pid) == os.getpid() or not pid_alive(int(pid)):
                 return False
         beat = parent.data.tags.get(TAG_HEARTBEAT) or (parent.info.start_time or 0) / 1000
         try:
@@ -459,7 +460,7 @@ class Tracker:
             d_host, _, d_pid = parent.data.tags.get(TAG_DRIVER, "").rpartition(":")
             if d_host != host or not d_pid.isdigit():
                 continue  # another host's driver: not ours to judge
-            if int(d_pid) != os.getpid() and _pid_alive(int(d_pid)):
+            if int(d_pid) != os.getpid() and pid_alive(int(d_pid)):
                 continue  # a driver still alive (this process's own earlier sweeps are over)
             for child in self.search(f"tags.`{schema.TAG_PARENT}` = '{parent.info.run_id}' "
                                      f"and attributes.status = '{RUNNING}'"):
@@ -539,16 +540,6 @@ def _source_tags() -> dict[str, str]:
 
 def _driver_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _transient(exc: BaseException) -> bool:
