@@ -28,15 +28,16 @@ def greedy_action(Q, s, n_actions, u):
     u is drawn by the caller so the common case has no call in it.
     """
     base = s * n_actions
-    if n_actions == 4:  # the mazes: first maximum in a random order
-        order = np.int64(u * 24)
+    if n_actions == 4:  # the mazes: first maximum in a random order, without branches (which
+        order = np.int64(u * 24)  # action wins is a coin flip a branch predictor loses)
         arg = ORDERS_OF_FOUR[order, 0]
         best = Q[base + arg]
         for i in range(1, 4):
             b = ORDERS_OF_FOUR[order, i]
-            if Q[base + b] > best:
-                best = Q[base + b]
-                arg = b
+            value = Q[base + b]
+            better = value > best
+            best = value if better else best
+            arg = b if better else arg
         return arg
     best = Q[base]  # any other action count: count the ties, then pick one of them
     arg = 0
@@ -64,9 +65,8 @@ def max_random_action(Q, s, n_actions, p_max, state_rng):
     """Greedy with probability P_max, else a uniformly random action (two draws a step)."""
     explore = rng.uniform(state_rng) >= p_max
     u = rng.uniform(state_rng)
-    if explore:
-        return np.int64(u * n_actions)
-    return greedy_action(Q, s, n_actions, u)
+    greedy = greedy_action(Q, s, n_actions, u)
+    return np.int64(u * n_actions) if explore else greedy  # a select, not a branch
 
 
 @njit(cache=True, inline="always")
