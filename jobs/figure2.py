@@ -19,10 +19,22 @@ As in the paper, ε_m = ε = 1e-6 and a SAP leaves H once its trace falls below 
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import math
+import os
+import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
 
 import numpy as np
+
+# Figure 2 depends on no sweep, only on the code: it is made once per version of the code
+# and kept beside it, as numba keeps the kernels (a report no longer reloads the kernels
+# and redraws it: 2 of the 14 s jobs.table1 took over 1,000 runs)
+CACHE_DIR = Path(__file__).resolve().parent / "__pycache__"
 
 LAMBDAS = (0.7, 0.9, 0.99)
 N_ACTIONS = 5
@@ -75,3 +87,46 @@ def worst_case(lambdas=LAMBDAS, *, steps: int = STEPS, n_actions: int = N_ACTION
     return [count_updates(algorithm, lam, steps=steps, n_actions=n_actions, gamma=gamma,
                           epsilon=epsilon)
             for algorithm in ("pw", "fast") for lam in lambdas]
+
+
+def code_key(*extra: bytes | str) -> str:
+    """A hash of what Figure 2 is made from: the core's sources (the learners it counts), this
+    module, the numeric packages' versions and ``extra`` (the drawing code): any change
+    makes another key. Reads the sources without importing the core."""
+    digest = hashlib.sha256()
+    spec = importlib.util.find_spec("qlambda")
+    roots = [Path(p) for p in (spec.submodule_search_locations or [])] if spec else []
+    sources = sorted(p for root in roots for p in root.rglob("*.py"))
+    for part in (*sources, Path(__file__)):
+        digest.update(str(part.name).encode() + b"\0" + part.read_bytes())
+    for package in ("numpy", "numba"):
+        digest.update(_version(package).encode())
+    for part in extra:
+        digest.update(part if isinstance(part, bytes) else part.encode())
+    return digest.hexdigest()[:20]
+
+
+def cached(name: str, make: Callable[[], bytes], directory: Path | None = None) -> bytes:
+    """The bytes in ``directory/name`` if they are there, else ``make()``, kept there for the
+    next time (atomically; an unwritable directory just means making them every time)."""
+    path = (directory or CACHE_DIR) / name
+    try:
+        return path.read_bytes()
+    except OSError:
+        pass
+    data = make()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, delete=False) as tmp:
+            tmp.write(data)
+        os.replace(tmp.name, path)
+    except OSError:
+        pass
+    return data
+
+
+def _version(package: str) -> str:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "absent"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -127,6 +128,17 @@ def figure_2(counts: Sequence[Counts]) -> bytes:
     axes[-1].set_xlabel("time step (every SAP occurs once)")
     fig.suptitle("Figure 2: worst-case Q-value updates per time step (|A| = 5, ε = 1e-6)")
     return _png(fig)
+
+
+def figure_2_of_this_code() -> bytes:
+    """Figure 2 counted from this checkout's learners (``figure2.worst_case``), drawn once
+    per version of the code that counts and draws it and then read back."""
+    import matplotlib
+
+    from jobs import figure2
+
+    key = figure2.code_key(Path(__file__).read_bytes(), matplotlib.__version__)
+    return figure2.cached(f"figure2-{key}.png", lambda: figure_2(figure2.worst_case()))
 
 
 def _by_lambda_panel(ax, rows: Sequence[Row], metric: str, ylabel: str):

@@ -254,7 +254,13 @@ def _sweep(tracking_uri, experiment, run) -> Sweep:
 
 
 def child_runs(client, sweep: Sweep) -> list:
-    """Every live child run of the sweep's parent (all pages)."""
+    """Every live child run of the sweep's parent (all pages; on a SQLite store read with
+    a few queries: ``jobs.sqlstore.child_runs``)."""
+    from jobs import sqlstore
+
+    store = sqlstore.sql_store(client)
+    if store is not None:
+        return sqlstore.child_runs(store, sweep.experiment_id, sweep.run_id)
     query = f"tags.`{schema.TAG_PARENT}` = '{sweep.run_id}'"
     runs, token = [], None
     while True:
@@ -300,20 +306,39 @@ def to_point(run) -> Point:
 
 def with_curves(client, points: Iterable[Point], names: Sequence[str] = FIGURE_CURVES,
                 threads: int = 8) -> list[Point]:
-    """The points with their step-metric curves (step = environment steps) read back; one
+    """The points with their step-metric curves (step = environment steps) read back. On a
+    SQLite store one query per curve for all runs (``jobs.sqlstore.curves``); elsewhere one
     request per run and curve, several at a time (a tracking server answers in parallel)."""
-    from concurrent.futures import ThreadPoolExecutor
+    from jobs.sqlstore import sql_store
 
     points = list(points)
-    with ThreadPoolExecutor(max_workers=threads) as pool:
-        curves = list(pool.map(lambda p: _curves(client, p.run_id, names), points))
+    store = sql_store(client)
+    if store is not None:
+        curves = _bulk_curves(store, [p.run_id for p in points], names)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            curves = list(pool.map(lambda p: _curves(client, p.run_id, names), points))
     return [replace(p, curves=c) for p, c in zip(points, curves, strict=True)]
 
 
+def _bulk_curves(store, run_ids: list[str], names: Sequence[str]) -> list[dict]:
+    from jobs.sqlstore import curves
+
+    histories = {name: curves(store, run_ids, name) for name in names}
+    return [_as_curves({name: histories[name].get(run_id, []) for name in names})
+            for run_id in run_ids]
+
+
 def _curves(client, run_id: str, names: Sequence[str]) -> dict:
+    return _as_curves({name: client.get_metric_history(run_id, name) for name in names})
+
+
+def _as_curves(histories: dict[str, list]) -> dict:
+    """name -> (steps, values) sorted by step, for each curve with any point."""
     out = {}
-    for name in names:
-        history = client.get_metric_history(run_id, name)
+    for name, history in histories.items():
         if history:
             steps = np.array([m.step for m in history], dtype=np.int64)
             values = np.array([m.value for m in history], dtype=np.float64)

@@ -8,8 +8,8 @@ MLflow in ``qlambda-runs/``). The order of events is the contract:
 2. probe the tracking store without writing; replay results a dead driver left in the spool;
    ask which run keys are FINISHED already, and plan: runs to start, runs to skip;
 3. (``--dry-run`` prints the plan and stops; with nothing to start no Ray is started)
-4. join or start Ray (a cluster that does not answer stops here), create store and
-   experiment, start the actors, and only once one is warm create the parent run;
+4. join or start Ray (a cluster that does not answer stops here), start the actors, create
+   store and experiment while they warm up, and only once one is warm create the parent run;
 5. run, record, report (``jobs.table1`` if present), exit 0 / 1 (runs failed) / 130, 143.
 """
 
@@ -210,20 +210,15 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
     if sweep.dry_run:
         print_plan(sweep, the_plan, tracker.uri, out)
         return 0
-    from jobs.executor import RayCluster, WorkerPool
-    from jobs.worker import WorkerCore, actor_class
+    from jobs.executor import RayCluster
 
     cluster = RayCluster(sweep.cluster) if the_plan.todo else None
     with cluster or contextlib.nullcontext():
+        pool = _start_pool(sweep, the_plan, cluster, worker_cls) if cluster else None
+        # the actors warm up (start a process, load the kernels) in their own processes
+        # meanwhile: opening a fresh store (importing MLflow, creating its tables) takes as long
         tracker.ensure_experiment()
-        pool = None
-        if cluster is not None:
-            options = dict(ship_code=sweep.cluster.ship_code, spread=not sweep.cluster.is_local)
-            worker = worker_cls or WorkerCore
-            kinds = tuple(sorted({s.algorithm for s in the_plan.todo}))
-            pool = WorkerPool.acquire((worker, tuple(options.items())),
-                                      lambda: actor_class(worker, **options), cluster.workers(),
-                                      init_args=(kinds,), shared=not cluster.owned)
+        if pool is not None:  # the wait for a warm actor that is left (no longer overlapped)
             ready_from = time.perf_counter()
             pool.wait_first_ready(sweep.cluster.start_timeout_s)
             pool.ready_seconds = time.perf_counter() - ready_from
@@ -259,6 +254,19 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
 
         raise RunsFailed(outcome.failed)
     return 0
+
+
+def _start_pool(sweep: Sweep, the_plan: Plan, cluster, worker_cls: type | None):
+    """The actors, started (not yet warm: see WorkerPool.wait_first_ready)."""
+    from jobs.executor import WorkerPool
+    from jobs.worker import WorkerCore, actor_class
+
+    options = dict(ship_code=sweep.cluster.ship_code, spread=not sweep.cluster.is_local)
+    worker = worker_cls or WorkerCore
+    kinds = tuple(sorted({s.algorithm for s in the_plan.todo}))
+    return WorkerPool.acquire((worker, tuple(options.items())),
+                              lambda: actor_class(worker, **options), cluster.workers(),
+                              init_args=(kinds,), shared=not cluster.owned)
 
 
 def _execute(sweep, the_plan, tracker, parent_id, pool, prov):

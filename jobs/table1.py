@@ -175,13 +175,14 @@ def provenance(sweep) -> list[tuple[str, str]]:
 # --- building -------------------------------------------------------------------------
 
 
-def draw_figures(rows, points, counts) -> dict[str, bytes]:
+def draw_figures(rows, points, counts=None) -> dict[str, bytes]:
+    """The report's PNGs; Figure 2 from ``counts``, or (none given) this code's own."""
     from jobs import figures, stats
 
     return {
         "fig4a": figures.figure_4a(rows, stats.curves_by_system(points, schema.C_REWARD)),
         "fig4b": figures.figure_4b(rows, stats.curves_by_system(points, schema.C_CPU)),
-        "fig2": figures.figure_2(counts),
+        "fig2": figures.figure_2(counts) if counts else figures.figure_2_of_this_code(),
         "cpu_by_lambda": figures.cpu_by_lambda(rows),
         "perf_by_lambda": figures.perf_by_lambda(rows),
     }
@@ -214,13 +215,13 @@ def readme_markdown(sweep, notes, lines, verdicts) -> str:
 def build(sweep, selection, out_dir: Path, *, counts=None) -> Report:
     """Write every file of the report into ``out_dir`` (created if absent)."""
     from jobs import claims as claims_mod
-    from jobs import figure2, report, stats, tables
+    from jobs import report, stats, tables
 
     rows = stats.table_rows(selection.included)
     lines = tables.table_lines(rows)
     verdicts = claims_mod.check_claims(rows)
     notes = notes_for(sweep, selection)
-    images = draw_figures(rows, selection.included, counts or figure2.worst_case())
+    images = draw_figures(rows, selection.included, counts)
     left_out = left_out_lines(selection)
     texts = {
         "table1.md": "# Table 1\n\n" + tables.markdown(lines, notes)
@@ -319,8 +320,9 @@ def report_for_sweep(tracking_uri: str, experiment_name: str | None, parent_run_
     ``parent_run_id`` None: the latest sweep of ``experiment_name``. ``echo``: print the
     table, the claims and where the files went to stdout (True), to a given stream, or not
     at all (False), so the end of a sweep shows the table. ``counts``: Figure 2's
-    data (default: counted now from the real learners). Raises ReportError (one-line
-    message) on bad input: no such store, experiment or run, or an empty sweep.
+    data (default: counted from the real learners, once per version of the code). Raises
+    ReportError (one-line message) on bad input: no such store, experiment or run, or an
+    empty sweep.
     """
     from jobs import results
 
@@ -411,5 +413,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     return EXIT_OK
 
 
+def exit_fast(code: int) -> None:
+    """Exit without the interpreter's last garbage collection, which walks every object a
+    1,000-run report made (~1 s); the OS frees them at once. Only that walk is skipped:
+    atexit handlers (MLflow's, logging's) still run, and the report's files are closed."""
+    import gc
+
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_fast(main())

@@ -1,5 +1,7 @@
 """The only module that speaks MLflow: store and experiment, parent and child runs, batched
-metrics, the resume query, and reading runs back.
+metrics, the resume query, and reading runs back. On the default SQLite store a child run's
+two writes go through ``jobs.sqlstore`` (a transaction each, where the client takes seven
+sessions over three calls).
 
 Only the driver writes (actors return plain dicts), so the default SQLite store has one
 writer and a cluster's workers need no route to the tracking server. Reading the store
@@ -65,16 +67,17 @@ _SQLITE_TUNED = False
 def _tune_sqlite() -> None:
     """Commit without an fsync per transaction on SQLite files in WAL mode
     (synchronous=NORMAL: a crash of the process loses nothing; a power cut may lose the last
-    commits, which the spool and the resume query redo). A child run is three commits, so this
-    is most of the tracking cost of a short run. QLAMBDA_SQLITE_SYNC=full turns it off."""
+    commits, which the spool and the resume query redo). QLAMBDA_SQLITE_SYNC=full turns it
+    off. Set once per connection (the setting lasts as long as the connection): MLflow opens
+    a session per store call, and a check on every checkout cost two statements each."""
     global _SQLITE_TUNED
     if _SQLITE_TUNED or os.environ.get("QLAMBDA_SQLITE_SYNC", "").lower() == "full":
         return
     from sqlalchemy import event
     from sqlalchemy.engine import Engine
 
-    @event.listens_for(Engine, "checkout")
-    def _normal_sync(dbapi_conn, _record, _proxy):  # every SQLite connection of this process
+    @event.listens_for(Engine, "connect")
+    def _normal_sync(dbapi_conn, _record):  # every SQLite connection of this process
         if not type(dbapi_conn).__module__.startswith("sqlite3"):
             return
         cursor = dbapi_conn.cursor()
@@ -101,6 +104,39 @@ def _enable_wal(path: Path) -> None:
         con.close()
 
 
+def _create_sqlite_store(path: Path) -> None:
+    """Create a fresh SQLite store so that it appears complete or not at all: MLflow makes
+    its tables in a file beside it (WAL on from the start), which is then linked into place.
+    A reader polling the path (jobs.table1, a test waiting for the first runs) that opened a
+    half-made store would start the same migrations, and two processes migrating one file
+    leave it unusable for good ("table ... already exists"). Two sweeps creating it at once:
+    the first link wins and the other's file is discarded."""
+    from mlflow.tracking import MlflowClient
+
+    from jobs.sqlstore import sql_store
+
+    _quiet_mlflow()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fresh = path.with_name(f"{path.name}.{os.getpid()}.new")
+    _remove_sqlite(fresh)  # left by a creation that died
+    try:
+        _enable_wal(fresh)
+        store = sql_store(MlflowClient(tracking_uri=f"sqlite:///{fresh}"))  # the migrations
+        if store is not None:
+            store.engine.dispose()  # closing the last connection folds the WAL into the file
+        try:
+            os.link(fresh, path)  # never replaces: a store already there is kept
+        except FileExistsError:
+            pass
+    finally:
+        _remove_sqlite(fresh)
+
+
+def _remove_sqlite(path: Path) -> None:
+    for part in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
+        part.unlink(missing_ok=True)
+
+
 def resolve_uri(opts: TrackingOptions, cwd: str | os.PathLike | None = None) -> tuple[str, Path]:
     """(tracking URI, absolute store dir); the default is a SQLite file in the store dir."""
     store = (Path(cwd or os.getcwd()) / opts.store_dir).resolve()
@@ -120,6 +156,7 @@ class Tracker:
         self.write_seconds = 0.0  # time spent in MLflow writes (reported on the parent run)
         self.retry_timeout_s = opts.retry_timeout_s  # lowered on the way out of a failed sweep
         self._client = None
+        self._sql = None  # jobs.sqlstore.SqlWriter on a local SQLite store
         self.parent_started_ms = 0  # start time of this sweep's parent run
         self.planned_ms = 0  # when the resume query ran
         _http_defaults(opts.timeout_s)
@@ -134,7 +171,16 @@ class Tracker:
             if self.is_local_sqlite:
                 _tune_sqlite()
             self._client = MlflowClient(tracking_uri=self.uri)
+            if self.is_local_sqlite:
+                from jobs.sqlstore import SqlWriter
+
+                self._sql = SqlWriter.for_client(self._client)
         return self._client
+
+    @property
+    def sql(self):
+        """The one-transaction writer of child runs, or None (a tracking server)."""
+        return self._sql if self.client is not None else None
 
     @property
     def is_local_sqlite(self) -> bool:
@@ -203,12 +249,15 @@ class Tracker:
         return self.experiment_id
 
     def ensure_experiment(self) -> str:
-        """Create store and experiment (the driver does it before any actor starts: several
-        processes creating a fresh SQLite store at once race in its migrations)."""
-        if self.is_local_sqlite:
+        """Create store and experiment (only the driver does: several processes creating a
+        fresh SQLite store at once race in its migrations; actors never touch MLflow)."""
+        path = _sqlite_path(self.uri)
+        if path is not None:
             self.store_dir.mkdir(parents=True, exist_ok=True)
-            # before MLflow creates the tables, so every connection sees WAL from the start
-            self._retry("enable WAL", lambda: _enable_wal(_sqlite_path(self.uri)))
+            if not path.exists():
+                self._retry("create the store", lambda: _create_sqlite_store(path))
+            else:  # made elsewhere (mlflow ui, an older sweep): WAL from now on
+                self._retry("enable WAL", lambda: _enable_wal(path))
         return self._retry("open experiment", lambda: self._experiment(create=True))
 
     # --- writes ------------------------------------------------------------------------
@@ -243,6 +292,16 @@ class Tracker:
 
     def _terminate(self, run_id: str, status: str) -> None:
         self._write("set_terminated", self.client.set_terminated, run_id, status)
+
+    def _end_child(self, run_id: str, status: str, metrics=(), params=(), tags=()) -> None:
+        """A child run's last write: its params, metrics and tags, then its end status (on
+        SQLite all in one transaction)."""
+        if self.sql is None:
+            self._batch(run_id, metrics=metrics, params=params, tags=tags)
+            self._terminate(run_id, status)
+            return
+        self._write(f"end child run {status}", self.sql.finish_run, run_id, metrics, params,
+                    tags, status)
 
     # --- the parent run (one per sweep invocation) ----------------------------------------
     def start_parent(self, *, name: str, tags: dict[str, str], params: dict[str, Any],
@@ -289,6 +348,9 @@ class Tracker:
         tags = {**_source_tags(), **tags, schema.TAG_PARENT: parent_id,
                 schema.TAG_ROLE: schema.ROLE_POINT, schema.TAG_RUN_KEY: spec.key,
                 schema.TAG_SYSTEM: spec.system}
+        if self.sql is not None:
+            return self._write("create child run", self.sql.create_run, self.experiment_id,
+                               tags, spec.label())
         run = self._write("create child run", self.client.create_run, self.experiment_id,
                           tags=tags, run_name=spec.label())
         return run.info.run_id
@@ -394,21 +456,18 @@ class Tracker:
         worker = payload.get("worker") or {}
         tags = {TAG_WORKER: f"{worker.get('host')}:{worker.get('pid')}",
                 TAG_ATTEMPTS: str(attempts)}
-        self._batch(run_id, metrics=metrics, params=_params(point_params(spec, payload)),
-                    tags=_tags(tags))
-        self._terminate(run_id, FINISHED)
+        self._end_child(run_id, FINISHED, metrics=metrics,
+                        params=_params(point_params(spec, payload)), tags=_tags(tags))
 
     def fail_child(self, run_id: str, spec: RunSpec, error: str, details: str,
                    attempts: int) -> None:
         tags = {TAG_ERROR: error[:5000], TAG_ATTEMPTS: str(attempts)}
-        self._batch(run_id, params=_params(point_params(spec)), tags=_tags(tags))
-        if details:
+        if details:  # before the end: a run that ended carries everything it will carry
             self.log_artifact(run_id, "error.txt", details)
-        self._terminate(run_id, FAILED)
+        self._end_child(run_id, FAILED, params=_params(point_params(spec)), tags=_tags(tags))
 
     def kill_child(self, run_id: str, spec: RunSpec) -> None:
-        self._batch(run_id, params=_params(point_params(spec)))
-        self._terminate(run_id, KILLED)
+        self._end_child(run_id, KILLED, params=_params(point_params(spec)))
 
     # --- reading back ----------------------------------------------------------------------
     def search(self, filter_string: str = "", max_results: int = 5000) -> list:

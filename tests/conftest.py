@@ -98,6 +98,8 @@ def runs_in(uri: str, experiment: str = "qlambda", role: str | None = None) -> l
 
     from jobs import schema
 
+    if uri.startswith("sqlite:///") and not Path(uri[len("sqlite:///"):]).exists():
+        return []  # not yet: a client would create the store, racing the sweep creating it
     client = MlflowClient(tracking_uri=uri)
     exp = client.get_experiment_by_name(experiment)
     if exp is None:

@@ -56,3 +56,46 @@ def test_store_locked_by_another_process_does_not_crash_the_sweep(tmp_store):
     assert seen.get("held_s", 0) >= HOLD_S, f"the store was held locked: {seen}"
     assert seen["finished_before"] < len(sweep.specs), "the lock hit the middle of the sweep"
     assert_store_holds_grid(tmp_store.uri, sweep.specs)
+
+
+def test_a_fresh_store_appears_complete_or_not_at_all(tmp_store):
+    """A reader that opened a half-made store (`mlflow ui`, jobs.table1, a test polling for
+    runs) would run MLflow's migrations on it too, and two migrations on one file leave it
+    unusable for good: the store's path only ever holds a complete store."""
+    import sqlite3
+
+    from jobs.tracking import Tracker
+
+    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides])
+    path = tmp_store.dir / "mlflow.db"
+    seen, done = [], threading.Event()
+
+    def poll():
+        while not done.is_set():
+            if path.exists():
+                con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+                try:
+                    tables = {r[0] for r in con.execute(
+                        "select name from sqlite_master where type='table'")}
+                    seen.append({"alembic_version", "experiments", "runs"} <= tables
+                                and con.execute("select count(*) from alembic_version")
+                                .fetchone()[0] == 1)
+                finally:
+                    con.close()
+            time.sleep(0.01)
+
+    reader = threading.Thread(target=poll, daemon=True)
+    reader.start()
+    try:
+        experiment = Tracker(sweep.tracking).ensure_experiment()
+        time.sleep(0.1)
+    finally:
+        done.set()
+        reader.join(10)
+    assert seen and all(seen), "the reader saw the store only complete"
+    assert {p.name for p in tmp_store.dir.iterdir()} <= {"mlflow.db", "mlflow.db-wal",
+                                                         "mlflow.db-shm"}, "nothing left beside it"
+    con = sqlite3.connect(path)
+    assert con.execute("pragma journal_mode").fetchone()[0] == "wal"
+    con.close()
+    assert Tracker(sweep.tracking).ensure_experiment() == experiment, "an existing store is kept"

@@ -69,3 +69,18 @@ def test_figure_2_is_a_picture(counts):
     pixels = image.imread(io.BytesIO(png), format="png")
     assert pixels.shape[0] > 500 and pixels.shape[1] > 600, pixels.shape
     assert pixels[..., :3].std() > 0.05, "Figure 2 is blank"
+
+
+def test_figure_2_is_made_once_per_version_of_the_code(counts, tmp_path, monkeypatch):
+    monkeypatch.setattr(figure2, "CACHE_DIR", tmp_path)
+    made = figures.figure_2_of_this_code()
+    assert made == figures.figure_2(list(counts.values())), "the real learners' Figure 2"
+    assert len(list(tmp_path.glob("figure2-*.png"))) == 1, "kept for the next report"
+
+    def no_recount(*args, **kwargs):
+        raise AssertionError("Figure 2 was counted again for the same code")
+
+    monkeypatch.setattr(figure2, "worst_case", no_recount)
+    assert figures.figure_2_of_this_code() == made
+    assert figure2.code_key("drawing v1") != figure2.code_key("drawing v2"), \
+        "another version of the code makes another Figure 2"

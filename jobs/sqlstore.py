@@ -1,0 +1,262 @@
+"""Child-run writes and reads on the local SQLite store, one transaction or a few queries each.
+
+MLflow's SQL store spends ~20 ms of Python per child run on SQLite: ``create_run`` re-reads
+the experiment and the new run's inputs, ``log_batch`` opens one session each for params,
+metrics and tags, ``set_terminated`` loads the whole run back. For a sweep of short runs that
+was most of the orchestration overhead (issue 6). ``SqlWriter`` writes the same rows (a run
+and its tags; then its params, metric history, latest metrics, tags and end status) in one
+transaction per call, through MLflow's own engine, session maker (its SQLite pragmas and
+busy timeout, its error codes, so ``Tracker._retry`` treats failures alike) and table
+definitions, with MLflow's own validation and value sanitizing. For jobs.table1,
+``child_runs`` reads a sweep's runs in four queries, and ``curves`` one metric of many runs
+in one query (``SqlAlchemyStore.get_metric_history_bulk``) where the client API has one call
+per run and metric.
+
+tests/test_sqlstore.py checks that each leaves or returns exactly what the client API does;
+it fails first if an MLflow upgrade changes what a run is made of. Anything else (a
+tracking server, another database) goes through the client API.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import uuid
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from sqlalchemy import select
+
+SQLITE = "sqlite"
+ALL_POINTS = 2**62  # get_metric_history_bulk's limit is on rows: no limit wanted here
+
+
+def sql_store(client) -> Any | None:
+    """The MlflowClient's SQLAlchemy store if it is a SQLite file, else None."""
+    try:
+        from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
+
+        store = client._tracking_client.store
+    except (ImportError, AttributeError):  # another MLflow layout: use the client API
+        return None
+    if not isinstance(store, SqlAlchemyStore) or getattr(store, "db_type", None) != SQLITE:
+        return None
+    return store
+
+
+class SqlWriter:
+    def __init__(self, store):
+        from mlflow.store.tracking.dbmodels import models
+
+        self.store = store
+        self.runs, self.tags = models.SqlRun.__table__, models.SqlTag.__table__
+        self.params, self.metrics = models.SqlParam.__table__, models.SqlMetric.__table__
+        self.latest = models.SqlLatestMetric.__table__
+        self.experiments = models.SqlExperiment.__table__
+
+    @classmethod
+    def for_client(cls, client) -> SqlWriter | None:
+        store = sql_store(client)
+        return cls(store) if store is not None else None
+
+    # --- a RUNNING run: what MlflowClient.create_run writes ------------------------------
+    def create_run(self, experiment_id: str, tags: dict[str, str], run_name: str) -> str:
+        from mlflow.utils.mlflow_tags import MLFLOW_RUN_NAME, MLFLOW_USER
+        from mlflow.utils.uri import append_to_uri_path
+
+        run_id = uuid.uuid4().hex
+        rows = {**tags, MLFLOW_RUN_NAME: run_name}
+        with self.store.ManagedSessionMaker(read_only=False) as session:
+            location = self._active_experiment(session, experiment_id)
+            session.execute(self.runs.insert().values(
+                run_uuid=run_id, name=run_name, experiment_id=int(experiment_id),
+                artifact_uri=append_to_uri_path(location, run_id,
+                                                self.store.ARTIFACTS_FOLDER_NAME),
+                source_type="UNKNOWN", source_name="", entry_point_name="", source_version="",
+                user_id=tags.get(MLFLOW_USER, "unknown"), status="RUNNING",
+                start_time=_now_ms(), end_time=None, deleted_time=None,
+                lifecycle_stage="active"))
+            session.execute(self.tags.insert(), [{"run_uuid": run_id, "key": k, "value": v}
+                                                 for k, v in rows.items()])
+        return run_id
+
+    def _active_experiment(self, session, experiment_id: str) -> str:
+        """The experiment's artifact location; MLflow's error if it is gone or deleted."""
+        from mlflow.exceptions import MlflowException
+        from mlflow.protos.databricks_pb2 import INVALID_PARAMETER_VALUE, RESOURCE_DOES_NOT_EXIST
+
+        exp = self.experiments
+        row = session.execute(select(exp.c.lifecycle_stage, exp.c.artifact_location).where(
+            exp.c.experiment_id == int(experiment_id))).first()
+        if row is None:
+            raise MlflowException(f"No Experiment with id={experiment_id} exists",
+                                  RESOURCE_DOES_NOT_EXIST)
+        if row.lifecycle_stage != "active":
+            raise MlflowException(f"The experiment {experiment_id} must be in the 'active' "
+                                  f"state. Current state is {row.lifecycle_stage}.",
+                                  INVALID_PARAMETER_VALUE)
+        return row.artifact_location
+
+    # --- the end of a run: log_batch + set_terminated, in one transaction ------------------
+    def finish_run(self, run_id: str, metrics: Sequence, params: Sequence, tags: Sequence,
+                   status: str) -> None:
+        """Params, metrics (history and latest), tags and ``status`` with the end time. All
+        or nothing: a run is never left half-logged, and a retry after a failure redoes it."""
+        from mlflow.utils.validation import _validate_batch_log_data, _validate_param_keys_unique
+
+        # each entry as log_batch checks it; its count limits (1,000 metrics a request) are
+        # for request sizes, which one transaction does not have
+        metrics, params, tags = _validate_batch_log_data(list(metrics), list(params), list(tags))
+        _validate_param_keys_unique(params)
+        with self.store.ManagedSessionMaker(read_only=False) as session:
+            self._end(session, run_id, status)
+            self._insert_params(session, run_id, params)
+            self._insert_metrics(session, run_id, metrics)
+            self._upsert_tags(session, run_id, tags)
+
+    def _end(self, session, run_id: str, status: str) -> None:
+        """First, so a missing or deleted run fails the transaction before anything else."""
+        from mlflow.exceptions import MlflowException
+        from mlflow.protos.databricks_pb2 import INVALID_PARAMETER_VALUE, RESOURCE_DOES_NOT_EXIST
+
+        runs = self.runs
+        row = session.execute(select(runs.c.lifecycle_stage).where(
+            runs.c.run_uuid == run_id)).first()
+        if row is None:
+            raise MlflowException(f"Run with id={run_id} not found", RESOURCE_DOES_NOT_EXIST)
+        if row.lifecycle_stage != "active":
+            raise MlflowException(f"The run {run_id} must be in the 'active' state. Current "
+                                  f"state is {row.lifecycle_stage}.", INVALID_PARAMETER_VALUE)
+        session.execute(runs.update().where(runs.c.run_uuid == run_id).values(
+            status=status, end_time=_now_ms()))
+
+    def _insert_params(self, session, run_id: str, params: Sequence) -> None:
+        """New params; one logged before with the same value is fine, another value is not
+        (MLflow's rule: params never change)."""
+        from mlflow.exceptions import MlflowException
+        from mlflow.protos.databricks_pb2 import INVALID_PARAMETER_VALUE
+
+        if not params:
+            return
+        table = self.params
+        old = dict(session.execute(select(table.c.key, table.c.value).where(
+            table.c.run_uuid == run_id)).all())
+        changed = [p.key for p in params if p.key in old and old[p.key] != p.value]
+        if changed:
+            raise MlflowException(f"Changing param values is not allowed: {changed} were "
+                                  f"already logged for run ID='{run_id}'.",
+                                  INVALID_PARAMETER_VALUE)
+        new = [{"run_uuid": run_id, "key": p.key, "value": p.value}
+               for p in params if p.key not in old]
+        if new:
+            session.execute(table.insert(), new)
+
+    def _insert_metrics(self, session, run_id: str, metrics: Sequence) -> None:
+        """The history rows (a point logged before is kept once, as MLflow does) and each
+        key's latest value: the newest by (step, timestamp, value)."""
+        if not metrics:
+            return
+        rows = {}
+        for m in metrics:
+            is_nan, value = self.store.sanitize_metric_value(float(m.value))
+            row = {"run_uuid": run_id, "key": m.key, "value": value, "timestamp": m.timestamp,
+                   "step": m.step, "is_nan": is_nan}
+            rows.setdefault((m.key, m.timestamp, m.step, value, is_nan), row)
+        session.execute(self.metrics.insert().prefix_with("OR IGNORE"), list(rows.values()))
+        self._update_latest(session, run_id, rows.values())
+
+    def _update_latest(self, session, run_id: str, rows: Iterable[dict]) -> None:
+        latest: dict[str, dict] = {}
+        for row in rows:
+            best = latest.get(row["key"])
+            if best is None or _newer(row, best):
+                latest[row["key"]] = row
+        table = self.latest
+        old = {r.key: r for r in session.execute(select(table).where(
+            table.c.run_uuid == run_id, table.c.key.in_(list(latest)))).all()}
+        fresh = [row for key, row in latest.items() if key not in old]
+        if fresh:
+            session.execute(table.insert(), fresh)
+        for key, row in latest.items():
+            if key in old and _newer(row, old[key]._asdict()):
+                session.execute(table.update().where(
+                    table.c.run_uuid == run_id, table.c.key == key).values(
+                    value=row["value"], timestamp=row["timestamp"], step=row["step"],
+                    is_nan=row["is_nan"]))
+
+    def _upsert_tags(self, session, run_id: str, tags: Sequence) -> None:
+        from mlflow.utils.mlflow_tags import MLFLOW_RUN_NAME
+        from sqlalchemy.dialects.sqlite import insert
+
+        if not tags:
+            return
+        values = {t.key: t.value for t in tags}  # the last of a repeated key wins, as in MLflow
+        statement = insert(self.tags)
+        session.execute(statement.on_conflict_do_update(
+            index_elements=["key", "run_uuid"], set_={"value": statement.excluded.value}),
+            [{"run_uuid": run_id, "key": k, "value": v} for k, v in values.items()])
+        if MLFLOW_RUN_NAME in values:  # the run's name lives in both places
+            session.execute(self.runs.update().where(self.runs.c.run_uuid == run_id).values(
+                name=values[MLFLOW_RUN_NAME]))
+
+
+def child_runs(store, experiment_id: str, parent_run_id: str, chunk: int = 500) -> list:
+    """What ``client.search_runs([experiment_id], "tags.`mlflow.parentRunId` = '<parent>'",
+    order_by=["attributes.start_time ASC"])`` returns over all its pages (live runs, each
+    with its tags, params and latest metrics), in four queries instead of MLflow's ORM
+    loading every tag, param and metric as an object (1.7 s of jobs.table1 over 1,000
+    runs)."""
+    from mlflow.entities import Metric, Param, Run, RunData, RunInfo, RunTag
+    from mlflow.store.tracking.dbmodels import models
+    from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
+
+    runs, tags = models.SqlRun.__table__, models.SqlTag.__table__
+    params, latest = models.SqlParam.__table__, models.SqlLatestMetric.__table__
+    with store.ManagedSessionMaker() as session:
+        children = select(tags.c.run_uuid).where(tags.c.key == MLFLOW_PARENT_RUN_ID,
+                                                 tags.c.value == parent_run_id)
+        infos = session.execute(select(runs).where(
+            runs.c.run_uuid.in_(children), runs.c.experiment_id == int(experiment_id),
+            runs.c.lifecycle_stage == "active").order_by(
+            runs.c.start_time.asc(), runs.c.run_uuid)).all()
+        ids = [r.run_uuid for r in infos]
+        data = {run_id: ([], [], []) for run_id in ids}
+        for i in range(0, len(ids), chunk):
+            part = ids[i:i + chunk]
+            for r in session.execute(select(latest).where(latest.c.run_uuid.in_(part))):
+                data[r.run_uuid][0].append(Metric(r.key, math.nan if r.is_nan else r.value,
+                                                  r.timestamp, r.step))
+            for r in session.execute(select(params).where(params.c.run_uuid.in_(part))):
+                data[r.run_uuid][1].append(Param(r.key, r.value))
+            for r in session.execute(select(tags).where(tags.c.run_uuid.in_(part))):
+                data[r.run_uuid][2].append(RunTag(r.key, r.value))
+    out = []
+    for r in infos:
+        metrics_, params_, tags_ = data[r.run_uuid]
+        name = r.name or next((t.value for t in tags_ if t.key == MLFLOW_RUN_NAME), None)
+        info = RunInfo(run_id=r.run_uuid, run_name=name, experiment_id=str(r.experiment_id),
+                       user_id=r.user_id, status=r.status, start_time=r.start_time,
+                       end_time=r.end_time, lifecycle_stage=r.lifecycle_stage,
+                       artifact_uri=r.artifact_uri)
+        out.append(Run(info, RunData(metrics=metrics_, params=params_, tags=tags_)))
+    return out
+
+
+def curves(store, run_ids: Sequence[str], key: str, chunk: int = 500) -> dict[str, list]:
+    """run id -> metric ``key``'s history (Metric entities, in get_metric_history's order:
+    timestamp, step, value) of every run in ``run_ids`` that logged it: one query per
+    ``chunk`` runs."""
+    out: dict[str, list] = {}
+    for i in range(0, len(run_ids), chunk):
+        for item in store.get_metric_history_bulk(list(run_ids[i:i + chunk]), key, ALL_POINTS):
+            out.setdefault(item.run_id, []).append(item)  # a Metric that knows its run
+    return out
+
+
+def _newer(a: dict, b: dict) -> bool:
+    """MLflow's order of metric points: by step, then timestamp, then value."""
+    return (a["step"], a["timestamp"], a["value"]) > (b["step"], b["timestamp"], b["value"])
+
+
+def _now_ms() -> int:
+    return int(time.time() * 1000)

@@ -1,0 +1,184 @@
+"""jobs.sqlstore writes a child run in one transaction per call on the SQLite store: it must
+leave exactly the rows MLflow's client API leaves (run, tags, params, metric history, latest
+metrics, status) and its bulk curve reads must return what get_metric_history returns. If an
+MLflow upgrade changes what a run is made of, these tests fail first."""
+
+from __future__ import annotations
+
+import math
+import sqlite3
+
+import pytest
+from conftest import SMOKE
+
+from jobs import sqlstore, tracking
+from jobs import sweep as sweep_mod
+
+NOW = 1_700_000_000_000
+
+
+def payload(n_blocks: int = 4, bad: bool = False) -> dict:
+    reward = [float(i) for i in range(n_blocks)]
+    if bad:  # MLflow stores NaN as is_nan and infinities as the largest floats
+        reward[1], reward[2] = math.nan, math.inf
+    return {"result": {"final_performance": 1.5, "total_performance": -2.0, "cpu_time_s": 0.25,
+                       "updates_per_step": 13.0, "goals": 7, "curve": reward,
+                       "cpu_curve": [0.01] * n_blocks,
+                       "block_ends": [(i + 1) * 1000 for i in range(n_blocks)]},
+            "optimum": 3.0, "shortest_path": 11, "worker": {"host": "h", "pid": 42}}
+
+
+@pytest.fixture
+def trackers(tmp_store, monkeypatch):
+    """(the client API's tracker, sqlstore's tracker) on one store, clocks fixed."""
+    monkeypatch.setattr(tracking, "_now_ms", lambda: NOW)
+    monkeypatch.setattr(sqlstore, "_now_ms", lambda: NOW + 5)
+    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides])
+    fast = tracking.Tracker(sweep.tracking)
+    fast.ensure_experiment()
+    assert fast.sql is not None, "the default SQLite store takes the one-transaction path"
+    slow = tracking.Tracker(sweep.tracking)
+    slow.ensure_experiment()
+    slow._sql = None  # the client API, for comparison
+    return slow, fast, sweep.specs
+
+
+def rows(db: str, run_id: str) -> dict[str, list]:
+    """Every row naming the run, in every table that has a run_uuid column (so a table a
+    newer MLflow fills on run creation shows up too), without the run id itself."""
+    con = sqlite3.connect(db)
+    out = {}
+    try:
+        for (table,) in con.execute("select name from sqlite_master where type='table'"):
+            columns = [c[1] for c in con.execute(f"pragma table_info({table})")]
+            if "run_uuid" not in columns:
+                continue
+            found = con.execute(f"select * from {table} where run_uuid = ?", (run_id,)).fetchall()
+            out[table] = sorted(tuple(v for c, v in zip(columns, r, strict=True)
+                                      if c not in ("run_uuid", "artifact_uri", "start_time",
+                                                   "end_time")) for r in found)
+    finally:
+        con.close()
+    return {t: r for t, r in out.items() if r}
+
+
+def normalized(db: str, run_id: str, other_id: str) -> dict[str, list]:
+    """rows(), with the other run's id where a value names the run (none should)."""
+    return {t: [tuple(other_id if v == run_id else v for v in r) for r in rs]
+            for t, rs in rows(db, run_id).items()}
+
+
+def db_path(tracker) -> str:
+    return tracker.uri[len("sqlite:///"):]
+
+
+def test_a_finished_child_run_is_the_same_rows_as_through_the_client(trackers):
+    slow, fast, specs = trackers
+    parent = slow.start_parent(name="p", tags={}, params={"a": 1}, artifacts={})
+    for bad in (False, True):
+        ids = []
+        for tracker in (slow, fast):
+            run_id = tracker.start_child(specs[0], parent, {"qlambda.preset": "smoke"})
+            tracker.finish_child(run_id, specs[0], payload(bad=bad), attempts=2)
+            ids.append(run_id)
+        a, b = ids
+        assert normalized(db_path(slow), a, b) == rows(db_path(slow), b)
+        client = slow.client
+        ra, rb = client.get_run(a), client.get_run(b)
+        assert (ra.data.params, ra.data.tags) == (rb.data.params, rb.data.tags)
+        assert repr(sorted(ra.data.metrics.items())) == repr(sorted(rb.data.metrics.items()))
+        assert (ra.info.status, ra.info.lifecycle_stage, ra.info.user_id, ra.info.run_name) == \
+            (rb.info.status, rb.info.lifecycle_stage, rb.info.user_id, rb.info.run_name)
+        assert rb.info.artifact_uri == ra.info.artifact_uri.replace(a, b)
+        assert rb.info.end_time >= rb.info.start_time > 0
+        for key in ra.data.metrics:
+            ha = [(m.key, m.value, m.timestamp, m.step) for m in client.get_metric_history(a, key)]
+            hb = [(m.key, m.value, m.timestamp, m.step) for m in client.get_metric_history(b, key)]
+            assert repr(ha) == repr(hb), key  # repr: NaN equals NaN
+
+
+def test_failed_and_killed_child_runs_are_the_same_rows_too(trackers):
+    slow, fast, specs = trackers
+    parent = slow.start_parent(name="p", tags={}, params={}, artifacts={})
+    ids = {}
+    for name, tracker in (("slow", slow), ("fast", fast)):
+        failed = tracker.start_child(specs[1], parent, {})
+        tracker.fail_child(failed, specs[1], "ValueError: no", "Traceback ...", attempts=3)
+        killed = tracker.start_child(specs[2], parent, {})
+        tracker.kill_child(killed, specs[2])
+        ids[name] = (failed, killed)
+    for a, b in zip(ids["slow"], ids["fast"], strict=True):
+        assert normalized(db_path(slow), a, b) == rows(db_path(slow), b)
+    assert slow.client.get_run(ids["fast"][0]).info.status == "FAILED"
+    assert slow.client.get_run(ids["fast"][1]).info.status == "KILLED"
+    names = {f.path for f in slow.client.list_artifacts(ids["fast"][0])}
+    assert "error.txt" in names
+
+
+def test_a_repeated_finish_is_harmless_and_a_changed_param_is_refused(trackers):
+    _, fast, specs = trackers
+    parent = fast.start_parent(name="p", tags={}, params={}, artifacts={})
+    run_id = fast.start_child(specs[0], parent, {})
+    fast.finish_child(run_id, specs[0], payload(), attempts=1)
+    before = rows(db_path(fast), run_id)
+    fast.finish_child(run_id, specs[0], payload(), attempts=1)  # a replay of the same result
+    assert rows(db_path(fast), run_id) == before
+    from mlflow.entities import Param
+    from mlflow.exceptions import MlflowException
+
+    with pytest.raises(MlflowException, match="Changing param values"):
+        fast.sql.finish_run(run_id, [], [Param("seed", "999")], [], "FINISHED")
+    assert rows(db_path(fast), run_id) == before, "a refused write leaves nothing behind"
+
+
+def test_a_deleted_run_or_experiment_is_refused_as_mlflow_refuses_it(trackers):
+    _, fast, specs = trackers
+    parent = fast.start_parent(name="p", tags={}, params={}, artifacts={})
+    run_id = fast.start_child(specs[0], parent, {})
+    fast.client.delete_run(run_id)
+    with pytest.raises(tracking.TrackingError, match="must be in the 'active' state"):
+        fast.finish_child(run_id, specs[0], payload(), attempts=1)
+    fast.client.delete_experiment(fast.experiment_id)
+    with pytest.raises(tracking.TrackingError, match="must be in the 'active' state"):
+        fast.start_child(specs[1], parent, {})
+
+
+def test_bulk_curves_are_what_get_metric_history_returns(trackers):
+    _, fast, specs = trackers
+    parent = fast.start_parent(name="p", tags={}, params={}, artifacts={})
+    ids = []
+    for i, spec in enumerate(specs[:3]):
+        run_id = fast.start_child(spec, parent, {})
+        fast.finish_child(run_id, spec, payload(n_blocks=3 + i, bad=i == 1), attempts=1)
+        ids.append(run_id)
+    ids.append(fast.start_child(specs[3], parent, {}))  # no curves at all
+    store = sqlstore.sql_store(fast.client)
+    for key in ("curve/reward_per_block", "curve/cpu_seconds"):
+        bulk = sqlstore.curves(store, ids, key, chunk=2)
+        for run_id in ids:
+            one = fast.client.get_metric_history(run_id, key)
+            got = bulk.get(run_id, [])
+            assert repr([(m.value, m.timestamp, m.step) for m in got]) == \
+                repr([(m.value, m.timestamp, m.step) for m in one])
+
+
+def test_child_runs_are_what_search_runs_returns(trackers):
+    slow, fast, specs = trackers
+    parent = fast.start_parent(name="p", tags={}, params={}, artifacts={})
+    other = fast.start_parent(name="q", tags={}, params={}, artifacts={})
+    for i, spec in enumerate(specs):
+        run_id = fast.start_child(spec, other if i == 4 else parent, {"qlambda.preset": "s"})
+        if i % 3 == 0:
+            fast.finish_child(run_id, spec, payload(bad=i == 3), attempts=1)
+        elif i == 2:
+            fast.client.delete_run(run_id)  # a deleted run is no child any more
+    query = f"tags.`mlflow.parentRunId` = '{parent}'"
+    expected = slow.client.search_runs([slow.experiment_id], query, max_results=1000,
+                                       order_by=["attributes.start_time ASC"])
+    got = sqlstore.child_runs(sqlstore.sql_store(fast.client), fast.experiment_id, parent)
+    assert [r.info.run_id for r in got] == [r.info.run_id for r in expected]
+    assert len(got) == len(specs) - 2
+    for a, b in zip(got, expected, strict=True):
+        assert a.info.to_proto() == b.info.to_proto()
+        assert (a.data.params, a.data.tags) == (b.data.params, b.data.tags)
+        assert repr(sorted(a.data.metrics.items())) == repr(sorted(b.data.metrics.items()))
