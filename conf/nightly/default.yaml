@@ -12,7 +12,7 @@ nightly:
   cpu_tolerance: 0.25         # a row's CPU time / Q-learning's may grow by this fraction
   min_cpu_s: 0.05             # Q-learning runs shorter than this (CPU s) are timer noise: no CPU check
   claims_must_hold: [1, 2, 5, 6, 7]  # claims whose FAIL is a regression: all, none or [1,5,...];
-                              # 3 and 4 (CPU ratios) fail on this code already (README, Speed)
+                              # not 3 and 4 (CPU ratios): 4 fails, 3 passes narrowly (README)
   baseline: null              # compare with this parent run id (default: the last good nightly of the preset)
   date: null                  # the date recorded in the qlambda.nightly tag (default: today, local time)
   out_dir: null               # where the report files go (default: <tracking.store_dir>/nightly/<date>-<run>)
