@@ -20,11 +20,13 @@ import numpy as np
 from numba import njit
 
 import qlambda
+from jobs.paper import load_table
 from qlambda import loop, rng
 from qlambda.experiment import Schedule, run_learner
 
 LAMBDAS = (0.5, 0.7, 0.9, 0.95, 0.99)
-PAPER_BETA = {0.5: 0.0, 0.7: 0.1, 0.9: 0.2, 0.95: 0.3, 0.99: 0.4}
+PAPER_BETA = {row.lam: row.beta for row in load_table().values() if row.algorithm == "fast"}
+FAST_OVER_Q, FAST_SPREAD, PW_OVER_FAST = 1.7, 1.25, 3.0  # the targets of issue 2
 BLOCK = 10_000  # steps a timed block
 
 
@@ -106,12 +108,15 @@ def verdicts(rows):
     fast = [ns[f"Fast Q({lam})"] for lam in LAMBDAS]
     pw = [ns[f"PW Q({lam})"] for lam in LAMBDAS]
     q = ns["Q-learning"]
+    over_q, spread = max(fast) / q, max(fast) / min(fast)
+    best = LAMBDAS.index(0.95)
+    pw_over_fast = pw[best] / fast[best]
     checks = {
         "Q-learning / plain compiled loop": (q / ns["plain compiled loop"], "report"),
-        "max Fast / Q-learning (<= 1.7)": (max(fast) / q, max(fast) / q <= 1.7),
-        "Fast max/min across lambda (<= 1.25)": (max(fast) / min(fast),
-                                                 max(fast) / min(fast) <= 1.25),
-        "PW / Fast at lambda 0.95 (>= 3)": (pw[3] / fast[3], pw[3] / fast[3] >= 3),
+        f"max Fast / Q-learning (<= {FAST_OVER_Q:g})": (over_q, over_q <= FAST_OVER_Q),
+        f"Fast max/min across lambda (<= {FAST_SPREAD:g})": (spread, spread <= FAST_SPREAD),
+        f"PW / Fast at lambda 0.95 (>= {PW_OVER_FAST:g})": (pw_over_fast,
+                                                            pw_over_fast >= PW_OVER_FAST),
         "PW grows with lambda": (pw[-1] / pw[0],
                                  all(a < b for a, b in zip(pw, pw[1:], strict=False))),
     }

@@ -21,8 +21,10 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from jobs import schema
+from jobs.bench_sweep import latest_sweep
 
 SYSTEMS = ["systems.lambdas=[0.7,0.9]", "systems.betas=[0.2]"]  # Q + Fast/PW at 2 lambdas: 5
 MAZES = 10
@@ -48,15 +50,13 @@ def grid_overrides(args: argparse.Namespace) -> list[str]:
             f"cluster.num_cpus={args.workers}", *args.overrides]
 
 
-def store_numbers(uri: str) -> tuple[dict, dict, int, int]:
-    """The newest parent run's metrics and params; FINISHED child runs and distinct keys."""
+def store_numbers(uri: str) -> tuple[Any, int, int]:
+    """The newest sweep's parent run; its FINISHED child runs and their distinct keys."""
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri=uri)
     exp = client.get_experiment_by_name(schema.DEFAULT_EXPERIMENT)
-    parent = client.search_runs([exp.experiment_id], f"tags.`{schema.TAG_ROLE}` = "
-                                f"'{schema.ROLE_SWEEP}'", order_by=["attributes.start_time DESC"],
-                                max_results=1)[0]
+    parent = latest_sweep(client, exp.experiment_id)
     keys, token = [], None
     while True:
         page = client.search_runs([exp.experiment_id], f"tags.`{schema.TAG_ROLE}` = "
@@ -66,7 +66,7 @@ def store_numbers(uri: str) -> tuple[dict, dict, int, int]:
         token = page.token
         if not token:
             break
-    return dict(parent.data.metrics), dict(parent.data.params), len(keys), len(set(keys))
+    return parent, len(keys), len(set(keys))
 
 
 def timed(cmd: list[str], cwd: Path) -> tuple[float, subprocess.CompletedProcess]:
@@ -90,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_load: the sweep exited {proc.returncode} after {wall:.1f} s",
               file=sys.stderr)
         return proc.returncode
-    m, params, finished, distinct = store_numbers(uri)
+    parent, finished, distinct = store_numbers(uri)
+    m, params = parent.data.metrics, parent.data.params
     runs, workers = int(m.get("runs_finished", 0)), int(params.get("workers", args.workers))
     sweep_wall, cpu = m["wall_time_s"], m["runs_cpu_s"]
     startup = m.get("ray_start_s", 0.0) + m.get("workers_ready_s", 0.0)
@@ -106,9 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_load: orchestration overhead per run: {per_run:.1f} ms "
           f"(without Ray start and warm-up: {steady:.1f} ms); target <= {TARGET_MS:g} ms: "
           f"{'MET' if per_run <= TARGET_MS else 'MISSED'}")
-    parent_id = proc.stdout.rsplit("parent run ", 1)[-1].split()[0]
     table_s, table = timed([sys.executable, "-m", "jobs.table1", "--tracking-uri", uri,
-                            "--parent-run", parent_id, "--out", str(workdir / "table1")],
+                            "--parent-run", parent.info.run_id, "--out", str(workdir / "table1")],
                            workdir)
     status = "ok" if table.returncode == 0 else f"exit {table.returncode}: {table.stderr[-500:]}"
     print(f"bench_load: python -m jobs.table1 over {runs} runs: {table_s:.1f} s ({status}); "

@@ -27,15 +27,21 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+def latest_sweep(client, experiment_id: str):
+    """The newest sweep's parent run in the experiment, or None."""
+    runs = client.search_runs([experiment_id], f"tags.`{schema.TAG_ROLE}` = "
+                              f"'{schema.ROLE_SWEEP}'", order_by=["attributes.start_time DESC"],
+                              max_results=1)
+    return runs[0] if runs else None
+
+
 def parent_numbers(store: Path) -> dict[str, float]:
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri=f"sqlite:///{store / 'mlflow.db'}")
     exp = client.get_experiment_by_name(schema.DEFAULT_EXPERIMENT)
-    runs = client.search_runs([exp.experiment_id], f"tags.`{schema.TAG_ROLE}` = "
-                              f"'{schema.ROLE_SWEEP}'", order_by=["attributes.start_time DESC"],
-                              max_results=1)
-    return dict(runs[0].data.metrics) | {"params": runs[0].data.params} if runs else {}
+    run = latest_sweep(client, exp.experiment_id)
+    return dict(run.data.metrics) | {"params": run.data.params} if run else {}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -136,23 +136,21 @@ class Slot:
     ready_ref: Any
     ready: bool = False
     inflight: int = 0
-    identity: dict[str, Any] = field(default_factory=dict)
 
 
 _SHARED: dict[str, Any] = {}  # the one pool kept warm between sweeps in a caller's Ray
 
 
 class WorkerPool:
-    def __init__(self, actor_cls: Any, size: int, init_args: tuple = ()):
-        self.actor_cls, self.init_args = actor_cls, init_args
+    def __init__(self, actor_cls: Any, size: int):
+        self.actor_cls = actor_cls
         self.slots = [self._spawn() for _ in range(size)]
         self.replaced = 0
         self.alive = True
         self.shared_key: Any = None
 
     @classmethod
-    def acquire(cls, key: Any, make_actor_cls, size: int, init_args: tuple = (),
-                shared: bool = False) -> WorkerPool:
+    def acquire(cls, key: Any, make_actor_cls, size: int, shared: bool = False) -> WorkerPool:
         """A pool of ``size`` actors. ``shared`` (Ray belongs to the caller: tests, notebooks):
         reuse the warm pool of the previous sweep if it has the same worker class and size,
         so a second sweep does not pay for compiling kernels again; kernels it lacks warm up
@@ -170,7 +168,7 @@ class WorkerPool:
         if old is not None:
             old.shutdown()
             _SHARED.clear()
-        pool = cls(make_actor_cls(), size, init_args)
+        pool = cls(make_actor_cls(), size)
         if shared:
             pool.shared_key = key
             _SHARED["pool"] = pool
@@ -182,7 +180,7 @@ class WorkerPool:
             self.shutdown()
 
     def _spawn(self) -> Slot:
-        handle = self.actor_cls.remote(*self.init_args)
+        handle = self.actor_cls.remote()
         return Slot(handle, handle.ready.remote())
 
     def replace(self, slot: Slot) -> Slot:
@@ -223,7 +221,7 @@ class WorkerPool:
         import ray
 
         try:
-            slot.identity = ray.get(slot.ready_ref)
+            ray.get(slot.ready_ref)  # raises if the actor died starting
         except ray.exceptions.RayError:
             if self.replaced > 3 * len(self.slots) + 3:
                 raise
@@ -257,13 +255,14 @@ class Task:
     spec: RunSpec
     run_id: str | None = None
     attempts: int = 0
-    error: str = ""
-    key: str = ""  # spec.key, hashed once (it is asked for a dozen times per run)
     spec_dict: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.key = self.key or self.spec.key
         self.spec_dict = self.spec_dict or self.spec.to_dict()
+
+    @property
+    def key(self) -> str:
+        return self.spec.key
 
 
 @dataclass
@@ -277,7 +276,6 @@ class Outcome:
     worker_deaths: int = 0
     cpu_seconds: float = 0.0
     signal: int | None = None
-    spool_kept: str | None = None
 
 
 class Progress:
@@ -285,7 +283,7 @@ class Progress:
 
     def __init__(self, total: int, stream=None):
         self.stream = stream or sys.stderr
-        self.total, self.done, self.started = total, 0, time.monotonic()
+        self.total, self.started = total, time.monotonic()
         self.last_line = self.started
         self.bar = None
         if total and self.stream.isatty():
@@ -304,7 +302,6 @@ class Progress:
             print(f"sweep: {done}/{self.total} done, {running} running, {failed} failed, "
                   f"{elapsed:.0f} s elapsed, ETA {eta:.0f} s", file=self.stream, flush=True)
             self.last_line = time.monotonic()
-        self.done = done
 
     def close(self) -> None:
         if self.bar is not None:
@@ -379,7 +376,7 @@ class Executor:
         finally:
             for signum, handler in previous.items():
                 signal.signal(signum, handler)
-            self.out.spool_kept = str(self.spool.close() or "") or None
+            self.spool.close()
             if self.progress:
                 self.progress.close()
         self.out.signal = self._signal
@@ -410,11 +407,8 @@ class Executor:
         is withdrawn, and the point waits in ``deferred`` or is done already)."""
         concurrent = self._poll_rivals()  # before creating: a claim unchecked is older
         run_id = self.tracker.start_child(task.spec, self.parent_id, self.child_tags)
-        if not concurrent:
-            task.run_id = run_id
-            self.open[task.key] = task
-            return True
-        holder = self.tracker.holder(task.spec, run_id, self.parent_id, self.since_ms)
+        holder = (self.tracker.holder(task.spec, run_id, self.parent_id, self.since_ms)
+                  if concurrent else None)
         if holder is None:
             task.run_id = run_id
             self.open[task.key] = task
@@ -491,7 +485,6 @@ class Executor:
         self.out.runs[task.key] = {"run_id": task.run_id, "status": FINISHED}
 
     def _retry(self, task: Task, error: str, details: str) -> None:
-        task.error = error
         if task.attempts < self.max_attempts and self._signal is None:
             self.out.retries += 1
             self.queue.appendleft(task)  # next free actor, ahead of fresh runs

@@ -26,10 +26,11 @@ import os
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
+
+from jobs.provenance import package_version
 
 # Figure 2 depends on no sweep, only on the code: it is made once per version of the code
 # and kept beside it, as numba keeps the kernels (a report no longer reloads the kernels
@@ -100,7 +101,7 @@ def code_key(*extra: bytes | str) -> str:
     for part in (*sources, Path(__file__)):
         digest.update(str(part.name).encode() + b"\0" + part.read_bytes())
     for package in ("numpy", "numba"):
-        digest.update(_version(package).encode())
+        digest.update(package_version(package).encode())
     for part in extra:
         digest.update(part if isinstance(part, bytes) else part.encode())
     return digest.hexdigest()[:20]
@@ -124,9 +125,3 @@ def cached(name: str, make: Callable[[], bytes], directory: Path | None = None) 
         pass
     return data
 
-
-def _version(package: str) -> str:
-    try:
-        return metadata.version(package)
-    except metadata.PackageNotFoundError:
-        return "absent"

@@ -14,6 +14,7 @@ recorded on each run as a tag instead.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import inspect
 import json
@@ -68,8 +69,8 @@ class RunSpec:
     def system(self) -> str:
         return system_name(self.algorithm, self.lam)
 
-    @property
-    def key(self) -> str:
+    @functools.cached_property
+    def key(self) -> str:  # hashed once: a run's key is asked for a dozen times
         return run_key(self)
 
     def to_dict(self) -> dict[str, Any]:
@@ -165,7 +166,7 @@ class Sweep:
     def keys(self) -> list[str]:
         return [s.key for s in self.specs]
 
-    @property
+    @functools.cached_property
     def sweep_id(self) -> str:
         return sweep_id(self.keys)
 
@@ -433,20 +434,13 @@ def _core_accepts(systems: list[dict], run: dict, seed: int) -> None:
         try:
             learners.learner_options(name, gamma=gamma, **opts)
         except ValueError as exc:
-            raise UserError(f"systems ({schema_name(name, opts['lam'])}): {exc}") from exc
+            raise UserError(f"systems ({system_name(name, opts['lam'])}): {exc}") from exc
     try:
         qlambda.Schedule(run["steps"], seed, run["goal_reward"], run["step_reward"],
                          run["monitor_every"], run["final_window"], run["p_max_start"],
                          run["p_max_end"], run["reset_at_goal"])
     except ValueError as exc:
         raise UserError(f"run: {exc}") from exc
-
-
-def schema_name(algorithm: str, lam: float) -> str:
-    try:
-        return system_name(algorithm, lam)
-    except KeyError:
-        return algorithm
 
 
 def _expand(mazes: list[dict], systems: list[dict], run: dict,

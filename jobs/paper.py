@@ -9,10 +9,13 @@ time column's best reading, ``?`` = the cell was lost entirely.
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
+from types import MappingProxyType
 
 MARK_UNSURE = "~"  # a lost digit could be 0 or 1
 MARK_READING = "≈"  # the CPU-time column: a best reading of a garbled number
@@ -73,10 +76,12 @@ def parse_table(text: str) -> list[PaperRow]:
     return rows
 
 
-def load_table() -> dict[str, PaperRow]:
-    """The paper's rows keyed by system name ("Q-learning", "Fast Q(0.95)", ...)."""
+@functools.cache
+def load_table() -> Mapping[str, PaperRow]:
+    """The paper's rows keyed by system name ("Q-learning", "Fast Q(0.95)", ...); read once,
+    read-only."""
     text = resources.files("jobs").joinpath("data/table1.csv").read_text(encoding="utf-8")
-    return {row.system: row for row in parse_table(text)}
+    return MappingProxyType({row.system: row for row in parse_table(text)})
 
 
 def format_cell(cell: PaperCell, kind: str) -> str:

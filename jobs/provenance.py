@@ -41,14 +41,20 @@ def git_dirty() -> bool:
     return bool(status)
 
 
+def package_version(name: str) -> str:
+    """The installed version of distribution ``name``, or "absent"."""
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "absent"
+
+
 @functools.cache
 def package_versions() -> dict[str, str]:
     versions = {"python": platform.python_version()}
     for name in PACKAGES:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = _module_version(name)
+        version = package_version(name)
+        versions[name] = _module_version(name) if version == "absent" else version
     return versions
 
 

@@ -11,7 +11,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from jobs import paper, tables
-from jobs.claims import FAIL, NA, PASS, Claim
+from jobs.claims import FAIL, NA, PASS, Claim, summary
 
 FIGURE_CAPTIONS = {
     "fig4a": "Figure 4A: reward per monitoring block against environment steps, mean ± std "
@@ -119,7 +119,7 @@ def _claims(claims: Sequence[Claim], figures: Mapping[str, bytes]) -> tuple[str,
 
 def render(page: ReportPage) -> str:
     """The whole report as one HTML document."""
-    summary = ", ".join(f"{sum(c.verdict == v for c in page.claims)} {v}" for v in (PASS, FAIL, NA))
+    verdicts = summary(page.claims)
     banner_class = "partial" if page.partial else "complete"
     table = _table(tables.HEADERS, [tables.display_cells(line) for line in page.lines])
     claims_html, shown = _claims(page.claims, page.figures)
@@ -138,7 +138,7 @@ def render(page: ReportPage) -> str:
 <h1>{esc(page.title)}</h1>
 <p class="muted">{esc(page.subtitle)}</p>
 <div class="banner {banner_class}">{esc(page.status)}</div>
-<p><b>Claims:</b> {esc(summary)}</p>
+<p><b>Claims:</b> {esc(verdicts)}</p>
 <h2 id="table1">Table 1</h2>
 <p class="muted">Ours: mean ± sample std over the runs of each row (mazes × seeds); CPU/Q is a
 row's mean CPU time over Q-learning's, the only CPU figure comparable with a SPARCstation's.</p>

@@ -29,7 +29,6 @@ import numpy as np
 
 from jobs import schema
 
-ALGORITHMS = ("q", "fast", "pw", "naive")  # qlambda.ALGORITHMS, without importing the core
 REQUIRED_METRICS = (schema.M_FINAL, schema.M_TOTAL, schema.M_CPU)
 FIGURE_CURVES = (schema.C_REWARD, schema.C_CPU)  # the curves Figures 4A and 4B need
 PROBE_TIMEOUT_S = 5.0
@@ -291,7 +290,7 @@ def to_point(run) -> Point:
     lam = _float(params.get("lam"), 0.0)
     system = tags.get(schema.TAG_SYSTEM)
     if not system:
-        system = schema.system_name(algorithm, lam) if algorithm in ALGORITHMS else algorithm
+        system = schema.system_name(algorithm, lam)
     return Point(
         run_id=run.info.run_id, status=run.info.status, system=system, row=system,
         algorithm=algorithm,

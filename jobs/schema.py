@@ -52,8 +52,9 @@ CURVES = (C_REWARD, C_CUMULATIVE, C_CPU)
 
 
 def system_name(algorithm: str, lam: float) -> str:
-    """The paper's name of a system: Q-learning, Fast Q(0.95), PW Q(0.95)."""
+    """The paper's name of a system: Q-learning, Fast Q(0.95), PW Q(0.95); an algorithm this
+    code does not know keeps its own name."""
     if algorithm == "q" or (algorithm == "fast" and lam == 0):
         return "Q-learning"
-    prefix = {"fast": "Fast", "pw": "PW", "naive": "Naive"}[algorithm]
-    return f"{prefix} Q({lam:g})"
+    prefix = {"fast": "Fast", "pw": "PW", "naive": "Naive"}.get(algorithm)
+    return f"{prefix} Q({lam:g})" if prefix else algorithm

@@ -51,10 +51,6 @@ class Spool:
         self._pending.discard(key)
         self._write({"type": "logged", "key": key})
 
-    @property
-    def pending(self) -> int:
-        return len(self._pending)
-
     def close(self) -> Path | None:
         """Delete the spool if everything in it was logged; else keep it and return its path."""
         self._file.close()

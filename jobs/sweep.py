@@ -214,7 +214,7 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
 
     cluster = RayCluster(sweep.cluster) if the_plan.todo else None
     with cluster or contextlib.nullcontext():
-        pool = _start_pool(sweep, the_plan, cluster, worker_cls) if cluster else None
+        pool = _start_pool(sweep, cluster, worker_cls) if cluster else None
         # the actors warm up (start a process, load the kernels) in their own processes
         # meanwhile: opening a fresh store (importing MLflow, creating its tables) takes as long
         tracker.ensure_experiment()
@@ -256,17 +256,16 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
     return 0
 
 
-def _start_pool(sweep: Sweep, the_plan: Plan, cluster, worker_cls: type | None):
+def _start_pool(sweep: Sweep, cluster, worker_cls: type | None):
     """The actors, started (not yet warm: see WorkerPool.wait_first_ready)."""
     from jobs.executor import WorkerPool
     from jobs.worker import WorkerCore, actor_class
 
     options = dict(ship_code=sweep.cluster.ship_code, spread=not sweep.cluster.is_local)
     worker = worker_cls or WorkerCore
-    kinds = tuple(sorted({s.algorithm for s in the_plan.todo}))
     return WorkerPool.acquire((worker, tuple(options.items())),
                               lambda: actor_class(worker, **options), cluster.workers(),
-                              init_args=(kinds,), shared=not cluster.owned)
+                              shared=not cluster.owned)
 
 
 def _execute(sweep, the_plan, tracker, parent_id, pool, prov):
@@ -431,19 +430,11 @@ def _report(sweep: Sweep, tracker, parent_id: str, out) -> None:
         if exc.name in ("jobs.table1",):
             return  # the aggregator is optional: a sweep without it is complete
         raise
-    import inspect
-
-    echoes = "echo" in inspect.signature(table1.report_for_sweep).parameters
     try:  # the report's files go under the store dir: the cwd stays clean
-        kwargs = {"echo": out} if echoes else {}
-        report = table1.report_for_sweep(tracker.uri, tracker.experiment_name, parent_id,
-                                         out_dir=tracker.store_dir / "reports" / parent_id,
-                                         **kwargs)
+        table1.report_for_sweep(tracker.uri, tracker.experiment_name, parent_id,
+                                out_dir=tracker.store_dir / "reports" / parent_id, echo=out)
     except Exception as exc:  # noqa: BLE001 - the runs are recorded; the report is extra
         print(f"{PROG}: warning: the Table 1 report failed: {one_line(exc)}", file=sys.stderr)
-        return
-    if not echoes and hasattr(table1, "summary_text"):
-        print(table1.summary_text(report), file=out)
 
 
 def _summary(sweep, the_plan, outcome, tracker, parent_id, started, out) -> None:

@@ -27,6 +27,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from jobs import schema
+from jobs.provenance import package_version
 from jobs.results import ReportError
 
 ARTIFACT_DIR = "table1"  # the report's folder among the parent run's artifacts
@@ -144,15 +145,6 @@ def grid_summary(selection, rows) -> list[tuple[str, str]]:
     return grid
 
 
-def _version(package: str) -> str:
-    from importlib import metadata
-
-    try:
-        return metadata.version(package)
-    except metadata.PackageNotFoundError:
-        return "not installed"
-
-
 def provenance(sweep) -> list[tuple[str, str]]:
     started = datetime.fromtimestamp(sweep.start_time / 1000, UTC).isoformat(timespec="seconds")
     return [
@@ -166,7 +158,7 @@ def provenance(sweep) -> list[tuple[str, str]]:
         ("report generated", datetime.now(UTC).isoformat(timespec="seconds")),
         ("report made by", "python -m jobs.table1 " + " ".join(sys.argv[1:])
          if sys.argv and sys.argv[0].endswith("table1.py") else "jobs.table1.report_for_sweep"),
-        ("versions", ", ".join(f"{p} {_version(p)}" for p in
+        ("versions", ", ".join(f"{p} {package_version(p)}" for p in
                                ("qlambda", "mlflow", "numpy", "matplotlib"))
          + f", Python {platform.python_version()}"),
     ]

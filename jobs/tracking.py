@@ -496,18 +496,6 @@ class Tracker:
                 found.setdefault(key, run.info.run_id)
         return found
 
-    def child_runs(self, parent_id: str | None = None) -> list:
-        flt = f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_POINT}'"
-        if parent_id:
-            flt += f" and tags.`{schema.TAG_PARENT}` = '{parent_id}'"
-        return self.search(flt)
-
-    def sweep_runs(self) -> list:
-        return self.search(f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}'")
-
-    def metric_history(self, run_id: str, key: str) -> list:
-        return self.client.get_metric_history(run_id, key)
-
     def mark_stale(self) -> int:
         """Sweeps left RUNNING by a driver that died on this host: mark them and their RUNNING
         children KILLED, so the store says what happened (their points are redone anyway,

@@ -19,16 +19,11 @@ from jobs.grid import RunSpec
 MAZE_CACHE = 64  # mazes kept per actor: Table 1 has 20, each used by 11 systems
 
 
-def warm_up(algorithms: tuple[str, ...] | None = None) -> None:
-    """Load the compiled kernels (one kernel serves every learner kind; numba's on-disk cache
-    makes this well under a second after the first compile) before the first timed run.
-    ``algorithms`` is accepted for callers that name the kinds they will use."""
-    qlambda.warm_up()
-
-
 class WorkerCore:
-    def __init__(self, algorithms: tuple[str, ...] | None = None) -> None:
-        warm_up(algorithms)  # now, not inside the first timed run
+    def __init__(self) -> None:
+        # the compiled kernels now, not inside the first timed run (numba's on-disk cache
+        # makes this well under a second after the first compile)
+        qlambda.warm_up()
         self._mazes: dict[tuple, Any] = {}
         self.identity = {"host": socket.gethostname(), "pid": os.getpid()}
 

@@ -11,7 +11,7 @@ import sqlite3
 import pytest
 from conftest import SMOKE
 
-from jobs import sqlstore, tracking
+from jobs import schema, sqlstore, tracking
 from jobs import sweep as sweep_mod
 
 NOW = 1_700_000_000_000
@@ -153,8 +153,9 @@ def test_bulk_curves_are_what_get_metric_history_returns(trackers):
         ids.append(run_id)
     ids.append(fast.start_child(specs[3], parent, {}))  # no curves at all
     store = sqlstore.sql_store(fast.client)
-    for key in ("curve/reward_per_block", "curve/cpu_seconds"):
+    for key in (schema.C_REWARD, schema.C_CPU):
         bulk = sqlstore.curves(store, ids, key, chunk=2)
+        assert all(bulk.get(run_id) for run_id in ids[:3]), f"no {key} read back"
         for run_id in ids:
             one = fast.client.get_metric_history(run_id, key)
             got = bulk.get(run_id, [])
@@ -172,7 +173,7 @@ def test_child_runs_are_what_search_runs_returns(trackers):
             fast.finish_child(run_id, spec, payload(bad=i == 3), attempts=1)
         elif i == 2:
             fast.client.delete_run(run_id)  # a deleted run is no child any more
-    query = f"tags.`mlflow.parentRunId` = '{parent}'"
+    query = f"tags.`{schema.TAG_PARENT}` = '{parent}'"
     expected = slow.client.search_runs([slow.experiment_id], query, max_results=1000,
                                        order_by=["attributes.start_time ASC"])
     got = sqlstore.child_runs(sqlstore.sql_store(fast.client), fast.experiment_id, parent)

@@ -99,7 +99,7 @@ def test_recorded_results_equal_the_core_computed_here(smoke):
     """Determinism across processes: what an actor computed is what run_one gives here."""
     store, sweep = smoke
     children = by_key(runs_in(store.uri, role=schema.ROLE_POINT))
-    core = WorkerCore(tuple(sorted({s.algorithm for s in sweep.specs})))
+    core = WorkerCore()
     for spec in sweep.specs:
         mine = core.run(spec.to_dict())["result"]
         logged = children[spec.key].data.metrics
@@ -113,8 +113,7 @@ def test_same_point_is_bit_identical_on_any_worker_in_any_order(smoke, ray_local
     _, sweep = smoke
     ray = ray_local
     actor = ray.remote(num_cpus=0)(WorkerCore)  # the sweeps' warm pool holds the CPUs
-    kinds = tuple(sorted({s.algorithm for s in sweep.specs}))
-    a, b = actor.remote(kinds), actor.remote(kinds)
+    a, b = actor.remote(), actor.remote()
     specs = [s.to_dict() for s in sweep.specs]
     forward = ray.get([a.run.remote(s) for s in specs])
     backward = ray.get([b.run.remote(s) for s in reversed(specs)])[::-1]

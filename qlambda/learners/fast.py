@@ -38,7 +38,7 @@ I_VISITS = 0
 H_LIST, H_POSITION = 0, 1  # H[H_LIST, :length] the members; H[H_POSITION, node] or -1
 G_GAMMA, G_GAMMA_LAMBDA, G_PHI, G_THRESHOLD, G_FLOOR, G_ALPHA0, G_BETA, G_RING = range(8)
 G_RATES = G_RING + TRIAL_RING  # Delta_M of trial M: G[G_RING + M % TRIAL_RING]
-C_REPLACING, C_TRIAL, C_SWEPT_TRIAL, C_RESCALES, C_SYNCED, C_H_LENGTH = range(2, 8)
+C_REPLACING, C_TRIAL, C_SWEPT_TRIAL, C_SYNCED, C_H_LENGTH = range(2, 7)
 
 
 def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
@@ -46,7 +46,7 @@ def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
     globals_ = [gamma, gamma * lam, 1.0, rescale_threshold, trace_floor, alpha0, beta]
     st = _layout(n_states, n_actions, float_fields=4, int_fields=1, fields_first=True,
                  floats=globals_ + [0.0] * (TRIAL_RING + RATE_TABLE),
-                 ints=[int(replacing), 0, 0, 0, -1, 0])
+                 ints=[int(replacing), 0, 0, -1, 0])
     st[1][F_ALPHA, :] = alpha0
     st[3][H_POSITION, :] = -1
     fill_rates(st[4], alpha0, beta)
@@ -205,7 +205,6 @@ def rescale(Q, F, I, H, G, C):
     G[delta_slot(now)] = 0.0  # Delta <- 0
     G[G_PHI] = 1.0  # phi <- 1
     C[C_SWEPT_TRIAL] = now
-    C[C_RESCALES] += 1
 
 
 @njit(cache=True)
