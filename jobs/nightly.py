@@ -224,7 +224,7 @@ def missing_runs(night: Night) -> list[Finding]:
     if night.failure is not None:
         return [Finding("missing", True, f"no Table 1 at all: {night.failure}")]
     selection = night.selection
-    lost = [e for e in selection.excluded if not e.reason.startswith("duplicate")]
+    lost = selection.gaps  # a left-out run of a grid point the table has anyway is not missing
     lines = [f"{e.point.describe}: {e.reason}" for e in lost]
     lines += [f"{m}: no run recorded" for m in selection.missing]
     never = 0

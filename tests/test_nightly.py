@@ -22,6 +22,7 @@ from jobs import nightly
 from jobs.claims import Claim
 from jobs.errors import UserError
 from jobs.nightly import Finding, Night, Options, compare
+from jobs.results import Excluded, Selection
 from jobs.stats import Row, Stat
 
 OPTS = Options(total_tolerance=0.02, cpu_tolerance=0.25, min_cpu_s=0.05,
@@ -41,13 +42,14 @@ def claim(number: int, verdict: str) -> Claim:
     return Claim(number, f"claim {number} of the paper", "a test", verdict, "numbers")
 
 
-class FullSelection:
-    """A jobs.results.Selection with every grid point in the table."""
+FULL = Selection(included=[object()] * 60, excluded=[], missing=[], expected=60)
 
-    included = [object()] * 60
-    excluded: list = []
-    missing: list = []
-    expected = 60
+
+class Point:
+    describe = "PW Q(0.9), maze 3, seed 0"
+
+
+FAILED = Excluded(Point(), "FAILED: the run did not finish")
 
 
 def night(run_id="now", rows=None, claims=None, selection=None, sweep_id="grid") -> Night:
@@ -56,7 +58,7 @@ def night(run_id="now", rows=None, claims=None, selection=None, sweep_id="grid")
         row("Fast Q(0.9)", 9.2e6, 1.3), row("PW Q(0.9)", 9.4e6, 5.0, algorithm="pw")]
     claims = claims if claims is not None else [claim(n, "PASS") for n in range(1, 8)]
     return Night(run_id, "2026-01-02", "0.1.0+gabc", sweep_id, rows, claims,
-                 selection or FullSelection())
+                 selection or FULL)
 
 
 def regressions(findings: list[Finding]) -> list[Finding]:
@@ -179,21 +181,19 @@ def test_a_row_that_disappeared_or_lost_runs_is_missing():
 
 
 def test_runs_left_out_of_the_table_are_missing_even_without_a_previous_nightly():
-    class Point:
-        describe = "PW Q(0.9), maze 3, seed 0"
-
-    class Left:
-        point, reason = Point(), "FAILED: the run did not finish"
-
-    class Partial(FullSelection):
-        included = [object()] * 57
-        excluded = [Left()]
-        missing = ["PW Q(0.9), maze 4, seed 0"]
-
-    found = regressions(compare(night(selection=Partial()), None, OPTS))
+    partial = Selection(included=[object()] * 57, excluded=[FAILED],
+                        missing=["PW Q(0.9), maze 4, seed 0"], expected=60)
+    found = regressions(compare(night(selection=partial), None, OPTS))
     assert len(found) == 1 and found[0].kind == "missing"
     assert "3 run(s) missing" in found[0].text, found[0].text  # failed + no run + never recorded
     assert "maze 3" in found[0].text and "maze 4" in found[0].text
+
+
+def test_a_failed_run_of_a_grid_point_the_table_has_anyway_is_not_missing():
+    retried = Selection(included=[object()] * 60, excluded=[replace(FAILED, superseded=True)],
+                        missing=[], expected=60)
+    found = regressions(compare(night(selection=retried), night("before"), OPTS))
+    assert found == [], f"a failed attempt that a later run replaced was flagged: {found}"
 
 
 def test_a_night_without_any_table_is_a_regression():

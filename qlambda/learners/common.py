@@ -6,15 +6,13 @@ hand plain arrays to the learner's inlined functions (unpacking a tuple inside t
 costs reference counting of every array on every step):
 
     Q      float64 (n_saps,)      Q-values, node = s * n_actions + a
-    F      float64 (n_saps, k_f)  per-SAP float fields (traces, ...), one row a SAP; or
-                   (k_f, n_saps)  one row a field (fields_first), so that a state's actions
-                                  lie side by side in each field (Fast Q(lambda))
+    F      float64 (n_saps, k_f)  per-SAP float fields (traces, ...), one row a SAP
     I      int64   (n_saps, k_i)  per-SAP int fields (occurrence counts, ...), one row a SAP
     H      int64   (3, n_saps+1)  the history list: next, prev, member; sentinel n_saps
-                                  (Fast Q(lambda) keeps a dense list there instead)
     G      float64 (k_g,)         global floats (gamma, ...)
     C      int64   (k_c,)         global ints; C[0] = n_actions, C[1] = updates performed
 
+Fast Q(lambda) keeps its own shapes and unsigned indices in F, I and H (learners/fast.py).
 H is doubly linked, so insert and delete are O(1) and no SAP is listed twice.
 """
 
@@ -25,15 +23,14 @@ C_ACTIONS, C_UPDATES = 0, 1  # every learner's C starts with these
 H_NEXT, H_PREV, H_MEMBER = 0, 1, 2
 
 
-def new_state(n_states, n_actions, *, float_fields, int_fields, floats, ints=(),
-              fields_first=False):
+def new_state(n_states, n_actions, *, float_fields, int_fields, floats, ints=()):
     n_saps = n_states * n_actions
     H = np.zeros((3, n_saps + 1), dtype=np.int64)
     H[H_NEXT, :] = n_saps
     H[H_PREV, :] = n_saps
     return (
         np.zeros(n_saps),
-        np.zeros((float_fields, n_saps) if fields_first else (n_saps, float_fields)),
+        np.zeros((n_saps, float_fields)),
         np.zeros((n_saps, int_fields), dtype=np.int64),
         H,
         np.asarray(floats, dtype=np.float64),
