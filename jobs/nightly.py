@@ -174,14 +174,14 @@ class Night:
 
 
 def night_from_store(tracking_uri: str, run_id: str) -> Night:
-    """A recorded sweep's Table 1 and claims, rebuilt from the store alone (no curves)."""
+    """A recorded sweep's Table 1 and claims, rebuilt from the store alone (no curves), from
+    the same runs jobs.table1 reads: its child runs and the earlier runs it reused."""
     from jobs import claims, results, stats
 
     client = results.client_for(tracking_uri)
     sweep = results.find_sweep(client, tracking_uri, None, run_id)
-    points = [results.to_point(r) for r in results.child_runs(client, sweep)
-              if r.data.tags.get(schema.TAG_ROLE, schema.ROLE_POINT) == schema.ROLE_POINT]
-    selection = results.select(points, sweep)
+    points, missing, expected = results.gather(client, sweep)
+    selection = results.select(points, sweep, missing=missing, expected=expected)
     rows = stats.table_rows(selection.included)
     return Night(sweep.run_id, sweep.tags.get(schema.TAG_NIGHTLY), sweep.code_version,
                  sweep.sweep_id, rows, claims.check_claims(rows), selection)

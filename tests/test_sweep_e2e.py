@@ -12,7 +12,7 @@ import pytest
 from conftest import SMOKE, runs_in
 
 import qlambda
-from jobs import schema
+from jobs import nightly, schema
 from jobs import sweep as sweep_mod
 from jobs.grid import RunSpec
 from jobs.worker import WorkerCore
@@ -122,6 +122,16 @@ def test_same_point_is_bit_identical_on_any_worker_in_any_order(smoke, ray_local
         for field in DETERMINISTIC:
             assert one["result"][field] == two["result"][field], \
                 f"{field} differs between workers for {RunSpec.from_dict(specs[0]).label()}"
+
+
+def test_a_sweep_that_reused_every_run_has_the_same_table_for_the_nightly(smoke):
+    store, _ = smoke
+    first = max(runs_in(store.uri, role=schema.ROLE_SWEEP), key=lambda r: r.info.start_time)
+    assert sweep_mod.main([*SMOKE, *store.overrides]) == 0  # starts nothing: reuses all 6
+    again = max(runs_in(store.uri, role=schema.ROLE_SWEEP), key=lambda r: r.info.start_time)
+    table = lambda run: [(r.system, r.n_runs, r.total.mean)  # noqa: E731
+                         for r in nightly.night_from_store(store.uri, run.info.run_id).rows]
+    assert table(again) == table(first) != [], "a nightly baseline must count reused runs"
 
 
 def test_second_invocation_starts_nothing_and_deleted_run_is_redone_alone(smoke, capsys):
