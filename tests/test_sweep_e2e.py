@@ -124,14 +124,21 @@ def test_same_point_is_bit_identical_on_any_worker_in_any_order(smoke, ray_local
                 f"{field} differs between workers for {RunSpec.from_dict(specs[0]).label()}"
 
 
+def newest_sweep(store):
+    return max(runs_in(store.uri, role=schema.ROLE_SWEEP), key=lambda r: r.info.start_time)
+
+
 def test_a_sweep_that_reused_every_run_has_the_same_table_for_the_nightly(smoke):
     store, _ = smoke
-    first = max(runs_in(store.uri, role=schema.ROLE_SWEEP), key=lambda r: r.info.start_time)
+
+    def table(run):
+        night = nightly.night_from_store(store.uri, run.info.run_id)
+        return [(r.system, r.n_runs, r.total.mean) for r in night.rows]
+
+    first = newest_sweep(store)
     assert sweep_mod.main([*SMOKE, *store.overrides]) == 0  # starts nothing: reuses all 6
-    again = max(runs_in(store.uri, role=schema.ROLE_SWEEP), key=lambda r: r.info.start_time)
-    table = lambda run: [(r.system, r.n_runs, r.total.mean)  # noqa: E731
-                         for r in nightly.night_from_store(store.uri, run.info.run_id).rows]
-    assert table(again) == table(first) != [], "a nightly baseline must count reused runs"
+    assert table(newest_sweep(store)) == table(first) != [], \
+        "a nightly baseline must count reused runs"
 
 
 def test_second_invocation_starts_nothing_and_deleted_run_is_redone_alone(smoke, capsys):
@@ -141,7 +148,7 @@ def test_second_invocation_starts_nothing_and_deleted_run_is_redone_alone(smoke,
     after = by_key(runs_in(store.uri, role=schema.ROLE_POINT))
     assert {k: r.info.run_id for k, r in after.items()} == \
         {k: r.info.run_id for k, r in before.items()}, "a second invocation must start nothing"
-    newest = max(runs_in(store.uri, role=schema.ROLE_SWEEP), key=lambda r: r.info.start_time)
+    newest = newest_sweep(store)
     assert newest.data.params["runs_to_start"] == "0" and newest.data.params["runs_skipped"] == "6"
     assert "0 finished, 6 skipped" in capsys.readouterr().out
 

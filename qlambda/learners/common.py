@@ -12,7 +12,7 @@ costs reference counting of every array on every step):
     G      float64 (k_g,)         global floats (gamma, ...)
     C      int64   (k_c,)         global ints; C[0] = n_actions, C[1] = updates performed
 
-Fast Q(lambda) keeps its own shapes and unsigned indices in F, I and H (learners/fast.py).
+Fast Q(lambda) gives F, I and H shapes of its own, same dimensions and types (learners/fast.py).
 H is doubly linked, so insert and delete are O(1) and no SAP is listed twice.
 """
 

@@ -230,9 +230,10 @@ def carry_any(Q, F, I, G, C, s_next, r, v_s, phi, slot):
 def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     """Global Update(s_t, a_t, r_t, s_{t+1}); Q(s_t, .) must be current (call prepare first)."""
     n_actions = U(C[C_ACTIONS])
-    current = U(s) * n_actions + U(a)
+    base = U(s) * n_actions
+    current = base + U(a)
     q_sa = Q[current]
-    v_s = value(Q, current - U(a), n_actions)  # V(s_t)
+    v_s = value(Q, base, n_actions)  # V(s_t)
     phi = G[G_PHI] * G[G_GAMMA_LAMBDA]  # GU line 4: phi_t = gamma lambda phi_{t-1}
     G[G_PHI] = phi
     slot = delta_slot(C[C_TRIAL])
@@ -306,8 +307,8 @@ def rescale(Q, F, I, H, G, C):
     for i in range(U(length)):
         node = U(H[H_LIST, i])
         last = I[0, int_at(node, I_TRIAL)]
-        Q[node] = pending(Q, F, node, G[delta_slot(last)])[0]  # Local Update (LU line 1)
-        scaled_trace = F[0, at(node, F_TRACE)] * phi  # l'(s, a) <- l'(s, a) phi
+        Q[node], _, trace = pending(Q, F, node, G[delta_slot(last)])  # Local Update (LU line 1)
+        scaled_trace = trace * phi  # l'(s, a) <- l'(s, a) phi
         live = (scaled_trace > floor) & (last == now)  # a negligible or ended trace leaves H
         F[0, at(node, F_TRACE)] = scaled_trace if live else 0.0
         F[0, at(node, F_DELTA)] = 0.0  # delta(s, a) <- 0 (irrelevant once the trace is 0)
