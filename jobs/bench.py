@@ -9,6 +9,10 @@ fastest repeat: the run as the least disturbed machine would have timed it (on a
 machine, whole repeats of one run differ by 30% and more). Targets (issue 2): Q-learning
 near a plain compiled loop; Fast Q(lambda) <= 1.7x Q-learning at every lambda and max/min
 across lambda <= 1.25; PW at lambda = 0.95 >= 3x Fast, growing with lambda.
+
+Each learner is also timed on its updates alone: one fixed random walk through the maze,
+replayed into it (no action selection, no environment), the same block by block. That
+column says how much of a system's time is its own work (README, Speed).
 """
 
 import argparse
@@ -67,13 +71,55 @@ def time_plain(maze, steps):
     return np.array(blocks)
 
 
+def bench_learner(maze, name, lam, beta):
+    return qlambda.make_learner(name, maze.n_states, maze.n_actions, gamma=0.99, lam=lam,
+                                beta=beta, cutoff=0.01, pw_rate="own")
+
+
 def time_system(maze, name, lam, beta, steps):
     """CPU seconds of each block of one run, and the run's updates per step."""
-    learner = qlambda.make_learner(name, maze.n_states, maze.n_actions, gamma=0.99, lam=lam,
-                                   beta=beta, cutoff=0.01, pw_rate="own")
-    result = run_learner(learner, maze, Schedule(steps=steps, seed=0, monitor_every=BLOCK,
-                                                 final_window=min(BLOCK, steps)))
+    result = run_learner(bench_learner(maze, name, lam, beta), maze,
+                         Schedule(steps=steps, seed=0, monitor_every=BLOCK,
+                                  final_window=min(BLOCK, steps)))
     return result.cpu_curve, result.updates_per_step
+
+
+@njit(cache=True)
+def random_walk(next_state, start, goal, actions):
+    """The experience of a walk taking `actions`, in loop.replay's arrays: -1 a step, the
+    goal gives 1000, ends the trial and restarts at the start."""
+    steps = actions.shape[0]
+    states = np.empty(steps, np.int64)
+    next_states = np.empty(steps, np.int64)
+    rewards = np.full(steps, -1.0)
+    terminals = np.zeros(steps, np.bool_)
+    s = start
+    for i in range(steps):
+        states[i] = s
+        next_states[i] = next_state[s, actions[i]]
+        if next_states[i] == goal:
+            rewards[i], terminals[i] = 1000.0, True
+            s = start
+        else:
+            s = next_states[i]
+    return states, actions, rewards, next_states, terminals
+
+
+def walk_of(maze, steps, seed=0):
+    actions = np.random.default_rng(seed).integers(maze.n_actions, size=steps)
+    return random_walk(maze.next_state, maze.start_state, maze.goal_state, actions)
+
+
+def time_updates(maze, name, lam, beta, walk):
+    """CPU seconds of each block of `walk` replayed into a fresh learner: its updates alone."""
+    learner = bench_learner(maze, name, lam, beta)
+    blocks = []
+    for begin in range(0, walk[0].shape[0], BLOCK):
+        part = tuple(column[begin:begin + BLOCK] for column in walk)
+        cpu0 = time.thread_time()
+        loop.replay(learner.kernel.KIND, learner.state, *part)
+        blocks.append(time.thread_time() - cpu0)
+    return np.array(blocks)
 
 
 def ns_per_step(block_times, steps):
@@ -92,13 +138,20 @@ def systems():
 def measure(steps, repeat, naive_steps):
     maze = qlambda.generate_maze(0)
     qlambda.warm_up()
+    walk = walk_of(maze, steps)
+    for _, name, lam, beta in systems():  # compile the replay kernels before any timing
+        time_updates(maze, name, lam, beta, tuple(column[:10] for column in walk))
     plain = [time_plain(maze, steps) for _ in range(repeat)]
     rows = {"plain compiled loop": dict(ns_per_step=ns_per_step(plain, steps),
-                                        updates_per_step=1.0, steps=steps)}
+                                        alone_ns_per_step=None, updates_per_step=1.0,
+                                        steps=steps)}
     for label, name, lam, beta in systems():
         n = naive_steps if name == "naive" else steps
         runs = [time_system(maze, name, lam, beta, n) for _ in range(repeat)]
+        part = tuple(column[:n] for column in walk)
+        alone = [time_updates(maze, name, lam, beta, part) for _ in range(repeat)]
         rows[label] = dict(ns_per_step=ns_per_step([r[0] for r in runs], n),
+                           alone_ns_per_step=ns_per_step(alone, n),
                            updates_per_step=runs[0][1], steps=n)
     return rows
 
@@ -111,9 +164,15 @@ def verdicts(rows):
     over_q, spread = max(fast) / q, max(fast) / min(fast)
     best = LAMBDAS.index(0.95)
     pw_over_fast = pw[best] / fast[best]
+    alone = {k: v["alone_ns_per_step"] for k, v in rows.items()}
+    # the time the target leaves Fast beyond Q-learning, against what Fast's updates alone
+    # take beyond Q-learning's: above 1, no overlap with selection and environment suffices
+    fast_extra = max(alone[f"Fast Q({lam})"] for lam in LAMBDAS) - alone["Q-learning"]
     checks = {
         "Q-learning / plain compiled loop": (q / ns["plain compiled loop"], "report"),
         f"max Fast / Q-learning (<= {FAST_OVER_Q:g})": (over_q, over_q <= FAST_OVER_Q),
+        f"Fast's extra updates alone / {FAST_OVER_Q:g}x budget": (
+            fast_extra / ((FAST_OVER_Q - 1.0) * q), "report"),
         f"Fast max/min across lambda (<= {FAST_SPREAD:g})": (spread, spread <= FAST_SPREAD),
         f"PW / Fast at lambda 0.95 (>= {PW_OVER_FAST:g})": (pw_over_fast,
                                                             pw_over_fast >= PW_OVER_FAST),
@@ -125,10 +184,12 @@ def verdicts(rows):
 
 def print_report(rows, checks, out=sys.stdout):
     q = rows["Q-learning"]["ns_per_step"]
-    print(f"{'system':22} {'ns/step':>9} {'x Q-learning':>13} {'updates/step':>13} {'steps':>10}",
-          file=out)
+    print(f"{'system':22} {'ns/step':>9} {'x Q-learning':>13} {'updates alone':>14} "
+          f"{'updates/step':>13} {'steps':>10}", file=out)
     for label, row in rows.items():
-        print(f"{label:22} {row['ns_per_step']:9.1f} {row['ns_per_step'] / q:13.2f} "
+        alone = row["alone_ns_per_step"]
+        alone = f"{alone:14.1f}" if alone is not None else f"{'-':>14}"
+        print(f"{label:22} {row['ns_per_step']:9.1f} {row['ns_per_step'] / q:13.2f} {alone} "
               f"{row['updates_per_step']:13.2f} {row['steps']:10d}", file=out)
     print(file=out)
     for name, check in checks.items():
