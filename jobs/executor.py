@@ -28,7 +28,7 @@ from typing import Any
 from jobs.errors import UserError
 from jobs.grid import ClusterOptions, RunSpec
 from jobs.spool import Spool
-from jobs.tracking import FAILED, FINISHED, HEARTBEAT_S, KILLED, RUNNING, Tracker
+from jobs.tracking import FAILED, FINISHED, HEARTBEAT_S, KILLED, Tracker
 
 WAIT_S = 0.25  # the loop's tick: how fast it notices a signal with nothing finishing
 DEFERRED_POLL_S = 1.0  # how often points another driver holds are looked at again
@@ -428,12 +428,13 @@ class Executor:
     def _poll_deferred(self) -> None:
         """Points held by another driver: done when its run FINISHED; ours again when that
         run ended otherwise or its driver stopped showing signs of life."""
+        parents: dict[str, bool] = {}  # the holders' sweeps, each looked up once a poll
         for key, (task, holder_id) in list(self.deferred.items()):
             run = self.tracker.run_status(holder_id)
             if run is not None and run.info.status == FINISHED:
                 del self.deferred[key]
                 self._elsewhere(task, holder_id)
-            elif run is None or run.info.status != RUNNING or not self.tracker.claim_live(run):
+            elif run is None or not self.tracker.claim_live(run, parents):
                 del self.deferred[key]
                 self.queue.appendleft(task)
 

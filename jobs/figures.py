@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import EngFormatter
 
 from jobs.claims import OPTIMUM_SHARE
-from jobs.figure2 import Counts, fast_average, pw_plateau
+from jobs.figure2 import EPSILON, GAMMA, N_ACTIONS, Counts, fast_average, pw_plateau
 from jobs.stats import MeanCurve, Row
 
 # The systems the paper drew in Figure 4 (NOTES.md §3).
@@ -27,6 +27,23 @@ PAPER_FIG4B = ("Q-learning", "Fast Q(0.7)", "Fast Q(0.9)", "Fast Q(0.99)",
 MAX_LINES = 7  # more rows than this: draw the paper's choice of systems instead of all
 DPI = 110
 ALGORITHM_COLORMAP = {"fast": "Blues", "pw": "Oranges", "naive": "Greens"}
+FIGURE2_SETTING = f"|A| = {N_ACTIONS}, ε = {EPSILON:g}, γ = {GAMMA:g}".replace("e-0", "e-")
+
+# What each figure shows, for the report's captions
+CAPTIONS = {
+    "fig4a": "Figure 4A: reward per monitoring block against environment steps, mean ± std "
+             f"over the runs of each system (mazes × seeds); with more than {MAX_LINES} rows, "
+             f"the paper's systems ({', '.join(PAPER_FIG4A)}).",
+    "fig4b": "Figure 4B: cumulative CPU seconds of the learning loop against environment steps, "
+             f"mean ± std over runs; with more than {MAX_LINES} rows, the paper's systems "
+             f"({', '.join(PAPER_FIG4B)}).",
+    "fig2": f"Figure 2: worst-case Q-value updates per time step (every SAP occurs once, "
+            f"{FIGURE2_SETTING}), counted by the real learners on a never-repeating stream.",
+    "cpu_by_lambda": "Mean CPU time per run against λ (bars: std over runs); the line is "
+                     "Q-learning.",
+    "perf_by_lambda": "Mean total and final performance against λ (bars: std over runs), with "
+                      "the mazes' optimum.",
+}
 
 
 def _png(fig: Figure) -> bytes:
@@ -126,7 +143,7 @@ def figure_2(counts: Sequence[Counts]) -> bytes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="lower right")
     axes[-1].set_xlabel("time step (every SAP occurs once)")
-    fig.suptitle("Figure 2: worst-case Q-value updates per time step (|A| = 5, ε = 1e-6)")
+    fig.suptitle(f"Figure 2: worst-case Q-value updates per time step ({FIGURE2_SETTING})")
     return _png(fig)
 
 

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -408,9 +407,10 @@ def previous_nightly(tracker, preset: str, baseline: str | None) -> str | None:
 def find_own_parent(tracker, sweep_id: str) -> str | None:
     """The parent run this process's sweep just created (jobs.sweep.run_sweep returns only
     an exit code): the newest sweep of ``sweep_id`` whose driver is this process."""
+    from jobs.spool import driver_id
     from jobs.tracking import TAG_DRIVER
 
-    driver = f"{socket.gethostname()}:{os.getpid()}"
+    driver = driver_id()
     runs = tracker.search(f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}' and "
                           f"tags.`{schema.TAG_SWEEP_ID}` = '{sweep_id}' and "
                           f"tags.`{TAG_DRIVER}` = '{driver}'")

@@ -13,21 +13,6 @@ from dataclasses import dataclass
 from jobs import paper, tables
 from jobs.claims import FAIL, NA, PASS, Claim, summary
 
-FIGURE_CAPTIONS = {
-    "fig4a": "Figure 4A: reward per monitoring block against environment steps, mean ± std "
-             "over the runs of each system (mazes × seeds); with more than seven rows, the "
-             "paper's systems (Q-learning, Fast Q(0.5), Q(0.7), Q(0.95)).",
-    "fig4b": "Figure 4B: cumulative CPU seconds of the learning loop against environment steps, "
-             "mean ± std over runs; with more than seven rows, the paper's systems (Q-learning, "
-             "Fast and PW Q(0.7), Q(0.9), Q(0.99)).",
-    "fig2": "Figure 2: worst-case Q-value updates per time step (every SAP occurs once, |A| = 5, "
-            "ε = 10⁻⁶, γ = 0.99), counted by the real learners on a never-repeating stream.",
-    "cpu_by_lambda": "Mean CPU time per run against λ (bars: std over runs); the line is "
-                     "Q-learning.",
-    "perf_by_lambda": "Mean total and final performance against λ (bars: std over runs), with "
-                      "the mazes' optimum.",
-}
-
 STYLE = """
 body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:2em auto;max-width:1250px;
  color:#1d1d1f;line-height:1.45;padding:0 1em}
@@ -89,8 +74,10 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[str]], text_cols=()) 
 
 
 def _figure(name: str, png: bytes) -> str:
+    from jobs.figures import CAPTIONS
+
     data = base64.b64encode(png).decode("ascii")
-    caption = FIGURE_CAPTIONS.get(name, name)
+    caption = CAPTIONS.get(name, name)
     return (f'<figure id="{esc(name)}"><img alt="{esc(caption)}" '
             f'src="data:image/png;base64,{data}"><figcaption>{esc(caption)}</figcaption>'
             "</figure>")

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 SUFFIX = ".jsonl"
+# Where the driver of a "host:pid" tag stands, seen from this process (driver_state)
+ELSEWHERE, ALIVE, GONE = "elsewhere", "alive", "gone"
 
 
 @dataclass
@@ -102,13 +105,24 @@ def pending(directory: Path, tracking_uri: str, experiment: str) -> Iterator[Pen
 
 
 def driver_alive(header: dict[str, Any]) -> bool:
-    """Is the driver that wrote this spool still running (on this host)? Then hands off."""
-    import socket
+    """Is the driver that wrote this spool still running (on this host)? Then hands off.
+    Another host's spool was copied here on purpose: replay it."""
+    return driver_state(header.get("driver", "")) == ALIVE
 
-    host, _, pid = str(header.get("driver", "")).rpartition(":")
+
+def driver_id() -> str:
+    """This process as the driver of a sweep: "host:pid"."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def driver_state(driver: str) -> str:
+    """ELSEWHERE: another host's driver (or no "host:pid" at all), not ours to judge;
+    ALIVE: another process of this host that still exists; GONE: one that has exited, or
+    this very process, whose earlier sweeps are over."""
+    host, _, pid = str(driver).rpartition(":")
     if host != socket.gethostname() or not pid.isdigit():
-        return False  # another host's spool was copied here on purpose: replay it
-    return int(pid) != os.getpid() and pid_alive(int(pid))  # our own pid: an earlier sweep, over
+        return ELSEWHERE
+    return ALIVE if int(pid) != os.getpid() and pid_alive(int(pid)) else GONE
 
 
 def pid_alive(pid: int) -> bool:

@@ -16,7 +16,6 @@ MLflow in ``qlambda-runs/``). The order of events is the contract:
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -278,7 +277,7 @@ def _execute(sweep, the_plan, tracker, parent_id, pool, prov):
         TAG_RESULTS_VERSION,
         TAG_SWEEP_ID,
     )
-    from jobs.spool import Spool
+    from jobs.spool import Spool, driver_id
     from jobs.tracking import TAG_PACKAGES
 
     if not the_plan.todo:
@@ -291,7 +290,7 @@ def _execute(sweep, the_plan, tracker, parent_id, pool, prov):
                   TAG_GIT_COMMIT: prov["git_commit"], TAG_PACKAGES: provenance.packages_line()}
     spool = Spool(tracker.store_dir / "spool", parent_id,
                   {"tracking_uri": tracker.uri, "experiment": tracker.experiment_name,
-                   "parent_run_id": parent_id, "driver": _driver_id(), "child_tags": child_tags})
+                   "parent_run_id": parent_id, "driver": driver_id(), "child_tags": child_tags})
     executor = Executor(pool=pool, tracker=tracker, parent_id=parent_id, child_tags=child_tags,
                         spool=spool, max_retries=sweep.max_retries,
                         inflight_per_worker=sweep.cluster.inflight_per_worker,
@@ -335,8 +334,9 @@ def _recover(tracker, out) -> None:
         pending = spool_mod.take(pending)  # two sweeps starting at once: one replays it
         if pending is None:
             continue
-        tracker.ensure_experiment()
-        finished = tracker.finished_runs() if finished is None else finished
+        if finished is None:  # the first spool to replay: its results need the experiment
+            tracker.ensure_experiment()
+            finished = tracker.finished_runs()
         replayed = 0
         for entry in pending.entries:
             if entry["key"] in finished:
@@ -403,12 +403,6 @@ def _runs_listing(sweep: Sweep, runs: dict[str, dict[str, Any]]) -> dict[str, An
         {"key": s.key, "system": s.system, "algorithm": s.algorithm, "lam": s.lam,
          "beta": s.beta, "maze_index": s.maze_index, "seed": s.seed, **runs.get(s.key, {})}
         for s in sweep.specs]}
-
-
-def _driver_id() -> str:
-    import socket
-
-    return f"{socket.gethostname()}:{os.getpid()}"
 
 
 # --- output --------------------------------------------------------------------------------------

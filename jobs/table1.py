@@ -49,6 +49,7 @@ class Report:
     selection: object  # jobs.results.Selection
     rows: list
     claims: list
+    lines: list  # the table's lines (jobs.tables.table_lines of rows), built once
     logged: bool = False
 
     def __fspath__(self) -> str:
@@ -245,16 +246,16 @@ def build(sweep, selection, out_dir: Path, *, counts=None) -> Report:
     for name, png in images.items():
         files[f"{name}.png"] = out_dir / f"{name}.png"
         files[f"{name}.png"].write_bytes(png)
-    return Report(out_dir, files["report.html"], files, sweep, selection, rows, verdicts)
+    return Report(out_dir, files["report.html"], files, sweep, selection, rows, verdicts, lines)
 
 
 # --- logging to the parent run ----------------------------------------------------------
 
 
-def _mlflow_table(rows) -> dict[str, list]:
+def _mlflow_table(lines) -> dict[str, list]:
     from jobs import tables
 
-    records = tables.records(tables.table_lines(rows))
+    records = tables.records(lines)
     return {col: [None if r[col] == "" else r[col] for r in records]
             for col in tables.CSV_COLUMNS}
 
@@ -280,7 +281,7 @@ def _log_files(client, run_id: str, report: Report) -> None:
 
     for path in report.files.values():  # only ours: --out may name a folder holding more
         client.log_artifact(run_id, str(path), ARTIFACT_DIR)
-    data = _mlflow_table(report.rows)
+    data = _mlflow_table(report.lines)
     existing = {f.path for f in client.list_artifacts(run_id, ARTIFACT_DIR)}
     if MLFLOW_TABLE in existing:  # log_table would append to it: overwrite in its format
         with tempfile.TemporaryDirectory() as tmp:
@@ -334,7 +335,7 @@ def summary_text(report: Report) -> str:
     from jobs import tables
 
     out = notes_for(report.sweep, report.selection) + [
-        "", tables.plain(tables.table_lines(report.rows)), ""]
+        "", tables.plain(report.lines), ""]
     out += [f"  claim {c.number}: {c.verdict:4}  {c.statement}  [{c.evidence}]"
             for c in report.claims]
     out += ["", f"report: {report.html}"]

@@ -15,7 +15,6 @@ from __future__ import annotations
 import getpass
 import logging
 import os
-import socket
 import time
 import urllib.error
 import urllib.request
@@ -28,7 +27,7 @@ import numpy as np
 from jobs import schema
 from jobs.errors import UserError
 from jobs.grid import RunSpec, TrackingOptions
-from jobs.spool import pid_alive
+from jobs.spool import GONE, driver_id, driver_state
 
 T = TypeVar("T")
 BATCH = 1000  # MLflow's limit of metrics per log_batch call
@@ -306,7 +305,7 @@ class Tracker:
     # --- the parent run (one per sweep invocation) ----------------------------------------
     def start_parent(self, *, name: str, tags: dict[str, str], params: dict[str, Any],
                      artifacts: dict[str, Any]) -> str:
-        tags = {**_source_tags(), **tags, TAG_DRIVER: _driver_id(),
+        tags = {**_source_tags(), **tags, TAG_DRIVER: driver_id(),
                 TAG_HEARTBEAT: f"{time.time():.0f}", schema.TAG_ROLE: schema.ROLE_SWEEP}
         run = self._write("create parent run", self.client.create_run, self.experiment_id,
                           tags=tags, run_name=name)
@@ -396,25 +395,30 @@ class Tracker:
             max_results=1))
         return bool(ended)
 
-    def claim_live(self, run) -> bool:
-        """Is the RUNNING child run ``run`` held by a driver that is still at work?"""
+    def claim_live(self, run, parents: dict[str, bool] | None = None) -> bool:
+        """Is the RUNNING child run ``run`` held by a driver that is still at work?
+        ``parents``: the answers of one poll by parent run id, asked once each (filled in)."""
         if run.info.status != RUNNING:
             return False
+        parent_id = run.data.tags.get(schema.TAG_PARENT, "")
+        if parents is not None and parent_id in parents:
+            return parents[parent_id]
         try:
-            parent = self.client.get_run(run.data.tags.get(schema.TAG_PARENT, ""))
+            parent = self.client.get_run(parent_id)
         except Exception:  # noqa: BLE001 - no parent run: nobody will finish it
-            return False
-        return self.sweep_live(parent)
+            live = False
+        else:
+            live = self.sweep_live(parent)
+        if parents is not None:
+            parents[parent_id] = live
+        return live
 
     def sweep_live(self, parent) -> bool:
         """Is the sweep of parent run ``parent`` RUNNING, its driver showing signs of life?"""
         if parent.info.status != RUNNING:
             return False
-        host, _, pid = parent.data.tags.get(TAG_DRIVER, "").rpartition(":")
-        if host == socket.gethostname() and pid.isdigit():
-            # a sweep of this very process that is not the current one ended long ago
-            if int(pid) == os.getpid() or not pid_alive(int(pid)):
-                return False
+        if driver_state(parent.data.tags.get(TAG_DRIVER, "")) == GONE:
+            return False
         beat = parent.data.tags.get(TAG_HEARTBEAT) or (parent.info.start_time or 0) / 1000
         try:
             return time.time() - float(beat) < LEASE_S
@@ -500,15 +504,11 @@ class Tracker:
         """Sweeps left RUNNING by a driver that died on this host: mark them and their RUNNING
         children KILLED, so the store says what happened (their points are redone anyway,
         since only FINISHED runs are skipped). Returns the number of runs marked."""
-        host = socket.gethostname()
         marked = 0
         for parent in self.search(f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}' "
                                   f"and attributes.status = '{RUNNING}'"):
-            d_host, _, d_pid = parent.data.tags.get(TAG_DRIVER, "").rpartition(":")
-            if d_host != host or not d_pid.isdigit():
-                continue  # another host's driver: not ours to judge
-            if int(d_pid) != os.getpid() and pid_alive(int(d_pid)):
-                continue  # a driver still alive (this process's own earlier sweeps are over)
+            if driver_state(parent.data.tags.get(TAG_DRIVER, "")) != GONE:
+                continue  # alive, or another host's: not ours to judge
             for child in self.search(f"tags.`{schema.TAG_PARENT}` = '{parent.info.run_id}' "
                                      f"and attributes.status = '{RUNNING}'"):
                 self._terminate(child.info.run_id, KILLED)
@@ -583,10 +583,6 @@ def _source_tags() -> dict[str, str]:
     except Exception:  # noqa: BLE001 - no passwd entry in some containers
         user = "unknown"
     return {"mlflow.user": user, "mlflow.source.name": "jobs.sweep", "mlflow.source.type": "LOCAL"}
-
-
-def _driver_id() -> str:
-    return f"{socket.gethostname()}:{os.getpid()}"
 
 
 def _transient(exc: BaseException) -> bool:
