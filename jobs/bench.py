@@ -26,7 +26,7 @@ from numba import njit
 import qlambda
 from jobs.paper import load_table
 from qlambda import loop, rng
-from qlambda.experiment import Schedule, run_learner
+from qlambda.experiment import Schedule, random_walk, run_learner
 
 LAMBDAS = (0.5, 0.7, 0.9, 0.95, 0.99)
 PAPER_BETA = {row.lam: row.beta for row in load_table().values() if row.algorithm == "fast"}
@@ -84,32 +84,6 @@ def time_system(maze, name, lam, beta, steps):
     return result.cpu_curve, result.updates_per_step
 
 
-@njit(cache=True)
-def random_walk(next_state, start, goal, actions):
-    """The experience of a walk taking `actions`, in loop.replay's arrays: -1 a step, the
-    goal gives 1000, ends the trial and restarts at the start."""
-    steps = actions.shape[0]
-    states = np.empty(steps, np.int64)
-    next_states = np.empty(steps, np.int64)
-    rewards = np.full(steps, -1.0)
-    terminals = np.zeros(steps, np.bool_)
-    s = start
-    for i in range(steps):
-        states[i] = s
-        next_states[i] = next_state[s, actions[i]]
-        if next_states[i] == goal:
-            rewards[i], terminals[i] = 1000.0, True
-            s = start
-        else:
-            s = next_states[i]
-    return states, actions, rewards, next_states, terminals
-
-
-def walk_of(maze, steps, seed=0):
-    actions = np.random.default_rng(seed).integers(maze.n_actions, size=steps)
-    return random_walk(maze.next_state, maze.start_state, maze.goal_state, actions)
-
-
 def time_updates(maze, name, lam, beta, walk):
     """CPU seconds of each block of `walk` replayed into a fresh learner: its updates alone."""
     learner = bench_learner(maze, name, lam, beta)
@@ -138,7 +112,7 @@ def systems():
 def measure(steps, repeat, naive_steps):
     maze = qlambda.generate_maze(0)
     qlambda.warm_up()
-    walk = walk_of(maze, steps)
+    walk = random_walk(maze, steps, seed=0)
     for _, name, lam, beta in systems():  # compile the replay kernels before any timing
         time_updates(maze, name, lam, beta, tuple(column[:10] for column in walk))
     plain = [time_plain(maze, steps) for _ in range(repeat)]

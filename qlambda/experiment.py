@@ -146,6 +146,15 @@ def run_learner(learner: learners.Learner, maze: Maze, schedule: Schedule) -> Ru
                      float(cpu_curve.sum()), learner.updates, goals, schedule.steps)
 
 
+def random_walk(maze: Maze, steps: int, seed: int, goal_reward: float = 1000.0) -> tuple:
+    """Uniformly random actions through ``maze`` as the experience arrays ``loop.replay``
+    takes (states, actions, rewards, next states, terminals): -1 a step, the goal gives
+    ``goal_reward``, ends the trial and restarts at the start."""
+    actions = np.random.default_rng(seed).integers(maze.n_actions, size=steps)
+    return loop.walk(maze.next_state, maze.start_state, maze.goal_state, actions, -1.0,
+                     float(goal_reward))
+
+
 _warm = False
 
 

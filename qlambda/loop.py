@@ -128,6 +128,27 @@ def replay_steps(kind, st, states, actions, rewards, next_states, terminals):
                terminals[i])
 
 
+@njit(cache=True)
+def walk(next_state, start, goal, actions, step_reward, goal_reward):
+    """The experience of a walk taking ``actions``, in replay_steps' arrays; the goal ends
+    the trial and the walk goes on from the start."""
+    steps = actions.shape[0]
+    states = np.empty(steps, np.int64)
+    next_states = np.empty(steps, np.int64)
+    rewards = np.full(steps, step_reward)
+    terminals = np.zeros(steps, np.bool_)
+    s = start
+    for i in range(steps):
+        states[i] = s
+        next_states[i] = next_state[s, actions[i]]
+        if next_states[i] == goal:
+            rewards[i], terminals[i] = goal_reward, True
+            s = start
+        else:
+            s = next_states[i]
+    return states, actions, rewards, next_states, terminals
+
+
 # One compiled kernel per learner kind, each inlining run_steps with its kind as a constant,
 # so the compiler drops the other kinds' code (one kernel for all, choosing by a variable,
 # ran Fast Q(lambda) twice as slow). Module-level functions, so numba caches them on disk.

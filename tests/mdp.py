@@ -1,4 +1,5 @@
-"""Experience streams for the exactness tests: random MDPs and maze walks, as arrays."""
+"""Experience streams for the exactness tests: random MDPs, as arrays (a maze walk is
+qlambda.experiment.random_walk)."""
 
 import numpy as np
 
@@ -18,26 +19,6 @@ def random_mdp_experience(n_states, n_actions, steps, seed, p_terminal=0.05):
     for i in range(steps):
         states[i] = s
         s = 0 if terminals[i] else next_states[i]
-    return states, actions, rewards, next_states, terminals
-
-
-def maze_experience(maze, steps, seed, goal_reward=1000.0):
-    """A random walk through a maze: -1 a step, the goal ends a trial and restarts at S."""
-    rng = np.random.default_rng(seed)
-    actions = rng.integers(maze.n_actions, size=steps)
-    states = np.empty(steps, np.int64)
-    next_states = np.empty(steps, np.int64)
-    rewards = np.full(steps, -1.0)
-    terminals = np.zeros(steps, np.bool_)
-    s = maze.start_state
-    for i in range(steps):
-        states[i] = s
-        s2 = maze.next_state[s, actions[i]]
-        next_states[i] = s2
-        if s2 == maze.goal_state:
-            rewards[i], terminals[i] = goal_reward, True
-            s2 = maze.start_state
-        s = s2
     return states, actions, rewards, next_states, terminals
 
 

@@ -12,6 +12,7 @@ import pytest
 import qlambda
 from jobs import bench
 from qlambda import loop
+from qlambda.experiment import random_walk
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +21,7 @@ def maze():
 
 
 def test_the_walk_is_the_mazes_experience_with_trials_ending_at_the_goal(maze):
-    states, actions, rewards, next_states, terminals = bench.walk_of(maze, 20_000)
+    states, actions, rewards, next_states, terminals = random_walk(maze, 20_000, seed=0)
     assert np.array_equal(next_states, maze.next_state[states, actions]), "a move off the maze"
     assert terminals.any(), "a 20,000-step walk on a 10x10 maze never reached the goal"
     assert np.array_equal(terminals, next_states == maze.goal_state)
@@ -33,7 +34,7 @@ def test_the_walk_is_the_mazes_experience_with_trials_ending_at_the_goal(maze):
 
 
 def test_the_timed_replay_leaves_the_learner_where_its_step_api_would(maze):
-    walk = bench.walk_of(maze, 25_000)  # three blocks, the last one partial
+    walk = random_walk(maze, 25_000, seed=0)  # three blocks, the last one partial
     replayed = bench.bench_learner(maze, "fast", 0.9, 0.2)
     blocks = bench.time_updates(maze, "fast", 0.9, 0.2, walk)
     assert blocks.shape == (3,) and (blocks >= 0).all()

@@ -7,7 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import qlambda
-from tests.mdp import maze_experience, random_mdp_experience, relative_error, replay
+from qlambda.experiment import random_walk
+from tests.mdp import random_mdp_experience, relative_error, replay
 
 LAMBDAS = (0.3, 0.7, 0.95, 0.99, 1.0)
 GAMMAS = (0.9, 0.99, 1.0)
@@ -24,7 +25,7 @@ def mdp_stream():
 @pytest.fixture(scope="module")
 def maze_stream():
     maze = qlambda.generate_maze(0, size=10, blocked=0.2, seed=3)
-    return maze, maze_experience(maze, steps=100_000, seed=2)
+    return maze, random_walk(maze, steps=100_000, seed=2)
 
 
 @pytest.mark.parametrize("trace", TRACES)

@@ -5,8 +5,9 @@ import os
 import socket
 import subprocess
 import time
+from types import SimpleNamespace
 
-from jobs import spool
+from jobs import schema, spool, tracking
 
 
 def test_a_live_process_of_this_host_is_alive_and_gone_once_it_exits():
@@ -35,10 +36,6 @@ def test_another_hosts_driver_or_no_driver_is_not_ours_to_judge():
 
 
 def test_one_poll_looks_up_each_holders_sweep_once():
-    from types import SimpleNamespace
-
-    from jobs import schema, tracking
-
     now = time.time()
     sweep = SimpleNamespace(
         info=SimpleNamespace(status=tracking.RUNNING, start_time=now * 1000),
