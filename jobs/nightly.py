@@ -179,8 +179,7 @@ def night_from_store(tracking_uri: str, run_id: str) -> Night:
 
     client = results.client_for(tracking_uri)
     sweep = results.find_sweep(client, tracking_uri, None, run_id)
-    points, missing, expected = results.gather(client, sweep)
-    selection = results.select(points, sweep, missing=missing, expected=expected)
+    selection = results.selection_of(client, sweep)
     rows = stats.table_rows(selection.included)
     return Night(sweep.run_id, sweep.tags.get(schema.TAG_NIGHTLY), sweep.code_version,
                  sweep.sweep_id, rows, claims.check_claims(rows), selection)

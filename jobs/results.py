@@ -491,21 +491,28 @@ def gather(client, sweep: Sweep) -> tuple[list[Point], list[str] | None, int | N
     return points, missing, len(listing)
 
 
+def selection_of(client, sweep: Sweep, *, accept_code_versions: bool = False) -> Selection:
+    """The sweep's runs read from the store and sorted into Table 1's and the rest; unlike
+    load, a sweep with nothing usable is an empty selection, not an error."""
+    points, missing, expected = gather(client, sweep)
+    return select(points, sweep, accept_code_versions=accept_code_versions, missing=missing,
+                  expected=expected)
+
+
 def load(tracking_uri: str, experiment_name: str | None, parent_run_id: str | None, *,
          accept_code_versions: bool = False, curves: bool = True) -> tuple[Sweep, Selection]:
     """Find the sweep, read its runs (and, unless ``curves`` is False, their curves), and
     select Table 1's runs. Raises ReportError on bad input or a sweep with nothing usable."""
     client = client_for(tracking_uri)
     sweep = find_sweep(client, tracking_uri, experiment_name, parent_run_id)
-    points, missing, expected = gather(client, sweep)
-    if not points:
+    selection = selection_of(client, sweep, accept_code_versions=accept_code_versions)
+    runs = len(selection.included) + len(selection.excluded)  # select places every run
+    if not runs:
         raise ReportError(f"sweep {sweep.run_id} ({sweep.preset}) in experiment "
                           f"{sweep.experiment_name!r} has no runs")
-    selection = select(points, sweep, accept_code_versions=accept_code_versions,
-                       missing=missing, expected=expected)
     if not selection.included:
         counts = ", ".join(f"{n} {why}" for why, n in selection.reasons().items())
-        raise ReportError(f"sweep {sweep.run_id} has {len(points)} runs but none can go "
+        raise ReportError(f"sweep {sweep.run_id} has {runs} runs but none can go "
                           f"into Table 1 ({counts})")
     if curves:
         selection = replace(selection, included=with_curves(client, selection.included))

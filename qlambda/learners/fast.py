@@ -141,7 +141,8 @@ def local_update_state(Q, F, I, G, C, s):
 @njit(cache=True, inline="always")
 def local_update_current(Q, F, node, delta_now):
     """Local Update(s, a) of one SAP whose state is already in the current trial."""
-    Q[node] = pending(Q, F, node, delta_now)[0]  # LU line 1
+    # LU line 1: Q(s, a) += alpha_k(s, a) (Delta - delta(s, a)) l'(s, a)
+    Q[node] = pending(Q, F, node, delta_now)[0]
     F[0, at(node, F_DELTA)] = delta_now  # LU line 2: delta(s, a) <- Delta
 
 
