@@ -5,7 +5,8 @@ Every learner's state is the same six arrays, so one compiled loop can unpack it
 hand plain arrays to the learner's inlined functions (unpacking a tuple inside the step
 costs reference counting of every array on every step):
 
-    Q      float64 (n_saps,)      Q-values, node = s * n_actions + a
+    Q      float64 (n_saps,)      Q-values, node = s * n_actions + a (Fast Q(lambda): the
+                                  current values of the states it reads, learners/fast.py)
     F      float64 (n_saps, k_f)  per-SAP float fields (traces, ...), one row a SAP
     I      int64   (n_saps, k_i)  per-SAP int fields (occurrence counts, ...), one row a SAP
     H      int64   (3, n_saps+1)  the history list: next, prev, member; sentinel n_saps

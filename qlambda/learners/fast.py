@@ -2,9 +2,16 @@
 the Q-value is needed.
 
 Globals: phi_t = (gamma lambda)^t and Delta = sum_i e_i phi_i, one Delta per trial so that
-ending a trial is O(1). Per SAP: delta(s, a), the Delta it was last brought up to; a scaled
-trace l'(s, a) with true trace l = phi_t l'; and its trial, the paper's visited(s, a) of the
-multi-trial section.
+ending a trial is O(1). Per SAP the paper keeps Q(s, a), alpha_k(s, a), a scaled trace
+l'(s, a) (true trace l = phi_t l') and delta(s, a), the Delta it was last brought up to; and
+its trial, the paper's visited(s, a) of the multi-trial section.
+
+Stored here in place of Q(s, a) and delta(s, a): the anchor B = Q - alpha_k l' delta and the
+slope A = alpha_k l'. A Local Update leaves both as they are (LU line 1 adds A (Delta -
+delta) to Q, LU line 2 sets delta to Delta), so the current Q(s, a) is B + A Delta_M, Delta_M
+the Delta of the SAP's trial: a Local Update is that one multiply-add and stores nothing.
+Only GU lines 7-8, which change alpha_k and l' of (s_t, a_t), move its anchor. Q holds the
+values of the state an action is selected in (see prepare and carry_four).
 
 Deviations from the printed pseudo-code, each needed for exactness (NOTES.md, section 2):
 - trap 1: rescale when phi < rescale_threshold (default 1e-6, chosen by measurement, see
@@ -17,32 +24,37 @@ Per-trial Deltas live in a ring of TRIAL_RING slots; a sweep settles H before a 
 reused, so no SAP with a trace can refer to an overwritten Delta.
 
 Layout and order, chosen for speed (README, Speed); none changes a result beyond rounding:
-- the fields of a SAP sit together (F: alpha, l', delta; I: k and the trial), so a state's
-  actions are one run of memory;
-- all actions of a state are Local-Updated together, so they share one trial;
-- GU line 1's Local Updates of s_{t+1} are finished after line 5 (see carry_four), which
-  leaves s_{t+1} current for the next action selection: prepare has nothing to do there;
-  with four actions (the mazes) s_{t+1}'s values stay in registers from line 1 to there;
+- B and A, not Q and delta: reading a SAP is two loads and a multiply-add, and GU line 1
+  stores nothing (with Q and delta it stored four fields of each action of s_{t+1});
+- the fields of a SAP sit together (F: B, A, l'; I: k and the trial), so a state's actions
+  are one run of memory; all actions of a state share one trial (join_trial);
+- s_{t+1}'s values after line 5 are written as P + R V(s_{t+1}) (carry_four): one
+  multiply-add between V(s_{t+1}) and the next action selection, which reads them;
+- multiply-adds rounded once (fma), so a Local Update is one instruction;
 - H is a dense array with each member's position (O(1) insert and delete, and a sweep that
   reads memory in order);
-- indices are unsigned and the hot path has no data-dependent branch: whether a state was
-  last seen in this trial, or a SAP is already in H, is a coin flip a processor mispredicts.
+- indices are unsigned and the hot path has one data-dependent branch, join_trial's, taken
+  on a state's first update in a trial: whether s_{t+1} was last seen in this trial, or a
+  SAP is already in H, is a coin flip a processor mispredicts, so those are selects.
 """
 
 import numpy as np
 from numba import njit
+from numba.core import types
+from numba.extending import intrinsic
 
 from .common import C_ACTIONS, C_UPDATES, learning_rate
 
 KIND = 2  # this learner's branch in qlambda.loop's kernels
 
 TRIAL_RING = 1024
-RATE_TABLE = 4096  # alpha_k for k < RATE_TABLE is looked up: k**beta costs more than a step
+RATE_TABLE = 1 << 15  # alpha_k for k < RATE_TABLE is looked up: k**beta costs more than a step
+# (a 5M-step maze run visits the SAPs of its path once a trial, up to ~16,000 times)
 DEFAULT_RESCALE_THRESHOLD = 1e-6
 U = np.uint64  # an unsigned index needs no negative-index wraparound code
-# F and I are one row each, a SAP's fields side by side (see at): F holds alpha_k, l' and
-# delta, I the occurrence count k and the trial of the SAP's last Local Update
-F_WIDTH, F_ALPHA, F_TRACE, F_DELTA = 3, 0, 1, 2
+# F and I are one row each, a SAP's fields side by side (see at): F holds B, A and l',
+# I the occurrence count k and the trial of the SAP's state
+F_WIDTH, F_ANCHOR, F_SLOPE, F_TRACE = 3, 0, 1, 2
 I_WIDTH, I_VISITS, I_TRIAL = 2, 0, 1
 H_LIST, H_POSITION = 0, 1  # H[H_LIST, :length] the members; H[H_POSITION, node] or -1
 G_GAMMA, G_GAMMA_LAMBDA, G_PHI, G_THRESHOLD, G_FLOOR, G_ALPHA0, G_BETA, G_RING = range(8)
@@ -57,14 +69,21 @@ def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
     has a spare member slot (join_history)."""
     n_saps = n_states * n_actions
     F = np.zeros((1, F_WIDTH * n_saps))
-    F[0, F_ALPHA::F_WIDTH] = alpha0
     H = np.zeros((2, n_saps + 1), dtype=np.int64)
     H[H_POSITION, :] = -1
-    G = np.array([gamma, gamma * lam, 1.0, rescale_threshold, trace_floor, alpha0, beta]
-                 + [0.0] * (TRIAL_RING + RATE_TABLE))
+    G = np.zeros(G_RATES + RATE_TABLE)
+    G[:G_RING] = gamma, gamma * lam, 1.0, rescale_threshold, trace_floor, alpha0, beta
     fill_rates(G, alpha0, beta)
     C = np.array([n_actions, 0, int(replacing), 0, 0, -1, 0], dtype=np.int64)
     return np.zeros(n_saps), F, np.zeros((1, I_WIDTH * n_saps), dtype=np.int64), H, G, C
+
+
+@intrinsic
+def fma(typingctx, x, y, z):
+    """x y + z rounded once (LLVM's fma: one instruction, half the latency of two)."""
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+    return types.float64(types.float64, types.float64, types.float64), codegen
 
 
 @njit(cache=True)
@@ -101,61 +120,64 @@ def delta_slot(trial):
 
 
 @njit(cache=True, inline="always")
-def pending(Q, F, node, delta_then):
-    """LU line 1, not yet stored: Q(s, a) + alpha_k (Delta_M - delta(s, a)) l'(s, a), then
-    alpha_k l'(s, a) and l'(s, a)."""
-    trace = F[0, at(node, F_TRACE)]
-    rate_trace = F[0, at(node, F_ALPHA)] * trace
-    return Q[node] + rate_trace * (delta_then - F[0, at(node, F_DELTA)]), rate_trace, trace
+def local_update(F, node, delta):
+    """LU lines 1-2 for a SAP whose trial's Delta is delta: Q(s, a) + alpha_k (Delta -
+    delta(s, a)) l'(s, a) = B + A Delta, and delta(s, a) <- Delta leaves B and A as they are."""
+    return fma(F[0, at(node, F_SLOPE)], delta, F[0, at(node, F_ANCHOR)])
 
 
 @njit(cache=True, inline="always")
-def brought_up(F, I, node, trace, keep, delta_now, now):
-    """The rest of a Local Update: a trace of an earlier trial ended with it (keep = 0);
-    LU line 2: delta(s, a) <- Delta; the SAP is now of this trial."""
-    F[0, at(node, F_TRACE)] = trace * keep
-    F[0, at(node, F_DELTA)] = delta_now
-    I[0, int_at(node, I_TRIAL)] = now
+def delta_of_state(I, G, base):
+    """Delta_M of the trial M of the state whose first SAP is base."""
+    return G[delta_slot(I[0, int_at(base, I_TRIAL)])]
 
 
 @njit(cache=True, inline="always")
-def trial_of(I, C, base):
-    """The trial of state s (the trial of its first SAP, base) and 1.0 if it is now, else 0.0."""
-    last = I[0, int_at(base, I_TRIAL)]
-    return last, np.float64(last == C[C_TRIAL])
+def anchor(F, node, q_value, slope, delta_now):
+    """Store a SAP's new A and its B = Q - A delta with delta = Delta (LU line 2)."""
+    F[0, at(node, F_SLOPE)] = slope
+    F[0, at(node, F_ANCHOR)] = fma(-slope, delta_now, q_value)
 
 
 @njit(cache=True, inline="always")
-def local_update_state(Q, F, I, G, C, s):
-    """Local Update(s, a) for every action a of s, with the current trial's Delta."""
+def evaluate_state(Q, F, I, G, C, s):
+    """Q(s, a) for every action a of s, Local-Updated, into Q."""
     n_actions = U(C[C_ACTIONS])
     base = U(s) * n_actions
-    last, keep = trial_of(I, C, base)
-    delta_then = G[delta_slot(last)]  # Delta_M of s's trial M (= Delta if M is now)
-    delta_now = G[delta_slot(C[C_TRIAL])]
+    delta = delta_of_state(I, G, base)
     for node in range(base, base + n_actions):
-        Q[node], _, trace = pending(Q, F, U(node), delta_then)  # LU line 1
-        brought_up(F, I, U(node), trace, keep, delta_now, C[C_TRIAL])  # LU line 2
+        Q[node] = local_update(F, U(node), delta)  # LU lines 1-2
 
 
 @njit(cache=True, inline="always")
-def local_update_current(Q, F, node, delta_now):
-    """Local Update(s, a) of one SAP whose state is already in the current trial."""
-    # LU line 1: Q(s, a) += alpha_k(s, a) (Delta - delta(s, a)) l'(s, a)
-    Q[node] = pending(Q, F, node, delta_now)[0]
-    F[0, at(node, F_DELTA)] = delta_now  # LU line 2: delta(s, a) <- Delta
+def join_trial(F, I, G, C, s):
+    """Multi-trial, before (s_t, a_t) is updated: if s was last seen in an earlier trial, its
+    traces ended with that trial. Each action's B takes its final value (LU line 1 with that
+    trial's Delta), A and l' become 0, and s is of this trial."""
+    n_actions = U(C[C_ACTIONS])
+    base = U(s) * n_actions
+    now = C[C_TRIAL]
+    if I[0, int_at(base, I_TRIAL)] == now:
+        return
+    delta_then = delta_of_state(I, G, base)
+    for node in range(base, base + n_actions):
+        F[0, at(U(node), F_ANCHOR)] = local_update(F, U(node), delta_then)  # LU line 1
+        F[0, at(U(node), F_SLOPE)] = 0.0
+        F[0, at(U(node), F_TRACE)] = 0.0
+        I[0, int_at(U(node), I_TRIAL)] = now
 
 
 @njit(cache=True, inline="always")
 def prepare(Q, F, I, H, G, C, s):
-    """Local Update every action of s: before an action is selected there, or V(s) is read.
+    """Local Update every action of s into Q: before an action is selected there, or V(s)
+    is read.
 
-    The state the last Global Update led to is already current (see carry_four), so nothing is
-    done there; its Local Updates were performed and counted in that update.
+    The state the last Global Update led to is already in Q (carry_four), so nothing is done
+    there; its Local Updates were performed and counted in that update.
     """
     if s == C[C_SYNCED]:
         return
-    local_update_state(Q, F, I, G, C, s)
+    evaluate_state(Q, F, I, G, C, s)
     C[C_UPDATES] += C[C_ACTIONS]
 
 
@@ -176,34 +198,40 @@ def step_error(G, target, v_s, phi, slot):
     e_phi = (target - v_s) * phi  # GU line 3: e_t = r + gamma V(s_{t+1}) - V(s_t), times phi_t
     delta_now = G[slot] + e_phi
     G[slot] = delta_now  # GU line 5: Delta += e_t phi_t
-    return e_phi, delta_now
+    return delta_now
 
 
 @njit(cache=True, inline="always")
 def carry_four(Q, F, I, G, C, s_next, r, v_s, phi, slot):
-    """GU line 1 for a state with four actions (the mazes) with the values in registers,
-    then lines 2-5, then the Local Updates of s_{t+1} carried on to the new Delta: since line
-    1, Delta - delta(s_{t+1}, a) is exactly e_t phi_t, so s_{t+1} is current afterwards."""
+    """GU line 1 for a state with four actions (the mazes), then lines 2-5, and s_{t+1}'s
+    values after line 5 into Q for the next selection there (the Local Updates line 1
+    carried on to the new Delta). Returns r_t + gamma V(s_{t+1}) and the new Delta."""
     base = U(4) * s_next
-    last, keep = trial_of(I, C, base)
+    last = I[0, int_at(base, I_TRIAL)]
     delta_then = G[delta_slot(last)]
-    # GU line 1: Local Update(s_{t+1}, a) for all a (LU line 1, stored below)
-    q0, m0, l0 = pending(Q, F, base, delta_then)
-    q1, m1, l1 = pending(Q, F, base + U(1), delta_then)
-    q2, m2, l2 = pending(Q, F, base + U(2), delta_then)
-    q3, m3, l3 = pending(Q, F, base + U(3), delta_then)
-    target = r + G[G_GAMMA] * max(max(q0, q1), max(q2, q3))  # r_t + gamma V(s_{t+1})
-    e_phi, delta_now = step_error(G, target, v_s, phi, slot)
-    carried = keep * e_phi  # a trace of an earlier trial ended with it: nothing to carry
-    now = C[C_TRIAL]  # read once: the stores below might alias C, for all the compiler knows
-    Q[base] = q0 + m0 * carried
-    Q[base + U(1)] = q1 + m1 * carried
-    Q[base + U(2)] = q2 + m2 * carried
-    Q[base + U(3)] = q3 + m3 * carried
-    brought_up(F, I, base, l0, keep, delta_now, now)
-    brought_up(F, I, base + U(1), l1, keep, delta_now, now)
-    brought_up(F, I, base + U(2), l2, keep, delta_now, now)
-    brought_up(F, I, base + U(3), l3, keep, delta_now, now)
+    b0, a0 = F[0, at(base, F_ANCHOR)], F[0, at(base, F_SLOPE)]
+    b1, a1 = F[0, at(base + U(1), F_ANCHOR)], F[0, at(base + U(1), F_SLOPE)]
+    b2, a2 = F[0, at(base + U(2), F_ANCHOR)], F[0, at(base + U(2), F_SLOPE)]
+    b3, a3 = F[0, at(base + U(3), F_ANCHOR)], F[0, at(base + U(3), F_SLOPE)]
+    # GU line 1: Local Update(s_{t+1}, a) for all a (LU lines 1-2: B + A Delta)
+    q0, q1 = fma(a0, delta_then, b0), fma(a1, delta_then, b1)
+    q2, q3 = fma(a2, delta_then, b2), fma(a3, delta_then, b3)
+    v_next = max(max(q0, q1), max(q2, q3))  # V(s_{t+1})
+    # After line 5 a value is B + A (Delta_then + keep e_t phi_t), keep = 0 if s_{t+1} is of
+    # an earlier trial (its traces ended). Written as P + R V(s_{t+1}), the part known
+    # before V(s_{t+1}) computed first: one multiply-add between V and the next selection.
+    keep = np.float64(last == C[C_TRIAL])
+    gamma = G[G_GAMMA]
+    known = delta_then + keep * phi * (r - v_s)
+    per_value = keep * phi * gamma
+    p0, p1 = fma(a0, known, b0), fma(a1, known, b1)
+    p2, p3 = fma(a2, known, b2), fma(a3, known, b3)
+    Q[base] = fma(a0 * per_value, v_next, p0)
+    Q[base + U(1)] = fma(a1 * per_value, v_next, p1)
+    Q[base + U(2)] = fma(a2 * per_value, v_next, p2)
+    Q[base + U(3)] = fma(a3 * per_value, v_next, p3)
+    target = fma(gamma, v_next, r)  # r_t + gamma V(s_{t+1})
+    delta_now = step_error(G, target, v_s, phi, slot)
     return target, delta_now
 
 
@@ -212,16 +240,15 @@ def carry_any(Q, F, I, G, C, s_next, r, v_s, phi, slot):
     """carry_four for any number of actions, through memory."""
     n_actions = U(C[C_ACTIONS])
     base = n_actions * s_next
-    last, keep = trial_of(I, C, base)
+    last = I[0, int_at(base, I_TRIAL)]
     delta_then = G[delta_slot(last)]
     for node in range(base, base + n_actions):
-        Q[node] = pending(Q, F, U(node), delta_then)[0]  # GU line 1 (LU line 1)
-    target = r + G[G_GAMMA] * value(Q, base, n_actions)  # r_t + gamma V(s_{t+1})
-    e_phi, delta_now = step_error(G, target, v_s, phi, slot)
+        Q[node] = local_update(F, U(node), delta_then)  # GU line 1 (LU lines 1-2)
+    target = fma(G[G_GAMMA], value(Q, base, n_actions), r)  # r_t + gamma V(s_{t+1})
+    delta_now = step_error(G, target, v_s, phi, slot)
+    delta_next = delta_now if last == C[C_TRIAL] else delta_then  # s_{t+1}'s Delta now
     for node in range(base, base + n_actions):
-        trace = F[0, at(node, F_TRACE)]
-        Q[node] += F[0, at(node, F_ALPHA)] * trace * (keep * e_phi)
-        brought_up(F, I, U(node), trace, keep, delta_now, C[C_TRIAL])
+        Q[node] = local_update(F, U(node), delta_next)
     return target, delta_now
 
 
@@ -231,6 +258,7 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     n_actions = U(C[C_ACTIONS])
     base = U(s) * n_actions
     current = base + U(a)
+    join_trial(F, I, G, C, U(s))
     q_sa = Q[current]
     v_s = value(Q, base, n_actions)  # V(s_t)
     phi = G[G_PHI] * G[G_GAMMA_LAMBDA]  # GU line 4: phi_t = gamma lambda phi_{t-1}
@@ -238,7 +266,7 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     slot = delta_slot(C[C_TRIAL])
     if terminal:  # no bootstrap from the goal: V(s_{t+1}) counts as 0, nothing to update
         target = r
-        delta_now = step_error(G, target, v_s, phi, slot)[1]
+        delta_now = step_error(G, target, v_s, phi, slot)
         C[C_SYNCED] = -1
     else:
         if n_actions == U(4):
@@ -247,18 +275,20 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
             target, delta_now = carry_any(Q, F, I, G, C, U(s_next), r, v_s, phi, slot)
         C[C_SYNCED] = s_next
     e_prime = target - q_sa  # GU line 2: e'_t = r_t + gamma V(s_{t+1}) - Q(s_t, a_t)
-    local_update_current(Q, F, current, delta_now)  # GU line 6: Local Update(s_t, a_t)
+    q_line6 = local_update(F, current, delta_now)  # GU line 6: Local Update(s_t, a_t)
     visits = I[0, int_at(current, I_VISITS)] + 1
     I[0, int_at(current, I_VISITS)] = visits
     alpha = rate(G, U(visits))
-    F[0, at(current, F_ALPHA)] = alpha
-    Q[current] += alpha * e_prime  # GU line 7: Q(s_t, a_t) += alpha_k e'_t
+    q_new = fma(alpha, e_prime, q_line6)  # GU line 7: Q(s_t, a_t) += alpha_k e'_t
+    Q[current] = q_new  # s_t may be s_{t+1}, selected from next
     # lines 6 and 7, and line 1 with its carried-on Local Updates
     C[C_UPDATES] += 2 if terminal else 2 + 2 * C[C_ACTIONS]
     if C[C_REPLACING]:
-        replace_traces(Q, F, C, U(s), current, delta_now, phi)
+        trace = replace_traces(F, C, U(s), current, delta_now, phi)
     else:
-        F[0, at(current, F_TRACE)] += 1.0 / phi  # GU line 8: l'(s_t, a_t) += 1/phi_t
+        trace = F[0, at(current, F_TRACE)] + 1.0 / phi  # GU line 8: l'(s_t, a_t) += 1/phi_t
+    F[0, at(current, F_TRACE)] = trace
+    anchor(F, current, q_new, alpha * trace, delta_now)  # the new alpha_k l', and LU line 2
     join_history(H, C, current)
     if phi < G[G_THRESHOLD]:  # addendum: phi_t < epsilon_m (trap 1: not 1e-16)
         rescale(Q, F, I, H, G, C)
@@ -267,16 +297,17 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
 
 
 @njit(cache=True, inline="always")
-def replace_traces(Q, F, C, s, current, delta_now, phi):
+def replace_traces(F, C, s, current, delta_now, phi):
     """GU line 8, replacing: l'(s_t, .) <- 0, l'(s_t, a_t) <- 1/phi_t; first let the other
-    actions collect this step's e_t phi_t, or it is lost (trap 3)."""
+    actions collect this step's e_t phi_t, or it is lost (trap 3). Returns the new l'."""
     n_actions = U(C[C_ACTIONS])
     for node in range(s * n_actions, (s + U(1)) * n_actions):
         if U(node) != current:
-            local_update_current(Q, F, U(node), delta_now)
-        F[0, at(node, F_TRACE)] = 0.0
+            q_value = local_update(F, U(node), delta_now)  # LU lines 1-2
+            F[0, at(node, F_TRACE)] = 0.0
+            anchor(F, U(node), q_value, 0.0, delta_now)
     C[C_UPDATES] += C[C_ACTIONS] - 1
-    F[0, at(current, F_TRACE)] = 1.0 / phi
+    return 1.0 / phi
 
 
 @njit(cache=True, inline="always")
@@ -306,11 +337,12 @@ def rescale(Q, F, I, H, G, C):
     for i in range(U(length)):
         node = U(H[H_LIST, i])
         last = I[0, int_at(node, I_TRIAL)]
-        Q[node], _, trace = pending(Q, F, node, G[delta_slot(last)])  # Local Update (LU line 1)
-        scaled_trace = trace * phi  # l'(s, a) <- l'(s, a) phi
+        q_value = local_update(F, node, G[delta_slot(last)])  # Local Update (LU lines 1-2)
+        scaled_trace = F[0, at(node, F_TRACE)] * phi  # l'(s, a) <- l'(s, a) phi
         live = (scaled_trace > floor) & (last == now)  # a negligible or ended trace leaves H
         F[0, at(node, F_TRACE)] = scaled_trace if live else 0.0
-        F[0, at(node, F_DELTA)] = 0.0  # delta(s, a) <- 0 (irrelevant once the trace is 0)
+        F[0, at(node, F_SLOPE)] = F[0, at(node, F_SLOPE)] * phi if live else 0.0
+        F[0, at(node, F_ANCHOR)] = q_value  # delta(s, a) <- Delta <- 0: B = Q
         H[H_LIST, U(kept)] = node
         H[H_POSITION, node] = kept if live else -1
         kept += np.int64(live)
@@ -334,7 +366,9 @@ def end_trial(Q, F, I, H, G, C):
 
 @njit(cache=True)
 def settle(Q, F, I, H, G, C):
-    """Apply every pending update (what q_table() needs); reading Q is not learning, so
-    these Local Updates are not counted."""
+    """Every Q-value with its pending updates applied, into Q (what q_table() needs); reading
+    Q is not learning, so these Local Updates are not counted. The state the last Global
+    Update led to is in Q already (prepare)."""
     for s in range(Q.shape[0] // C[C_ACTIONS]):
-        local_update_state(Q, F, I, G, C, s)
+        if s != C[C_SYNCED]:
+            evaluate_state(Q, F, I, G, C, s)
