@@ -80,7 +80,8 @@ def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
 
 @intrinsic
 def fma(typingctx, x, y, z):
-    """x y + z rounded once (LLVM's fma: one instruction, half the latency of two)."""
+    """x y + z rounded once (LLVM's fma: one instruction, half the latency of two; a processor
+    without FMA gets the C library's fma, the same numbers, slower)."""
     def codegen(context, builder, signature, args):
         return builder.fma(*args)
     return types.float64(types.float64, types.float64, types.float64), codegen
