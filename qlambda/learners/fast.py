@@ -10,8 +10,10 @@ Stored here in place of Q(s, a) and delta(s, a): the anchor B = Q - alpha_k l' d
 slope A = alpha_k l'. A Local Update leaves both as they are (LU line 1 adds A (Delta -
 delta) to Q, LU line 2 sets delta to Delta), so the current Q(s, a) is B + A Delta_M, Delta_M
 the Delta of the SAP's trial: a Local Update is that one multiply-add and stores nothing.
-Only GU lines 7-8, which change alpha_k and l' of (s_t, a_t), move its anchor. Q holds the
-values of the state an action is selected in (see prepare and carry_four).
+B and A change only where alpha_k or l' does: at GU lines 7-8, for (s_t, a_t) with its new
+value, and where traces end or are rescaled (join_trial, replace_traces, rescale), with each
+value kept.
+Q holds the values of the state an action is selected in (see prepare and carry_four).
 
 Deviations from the printed pseudo-code, each needed for exactness (NOTES.md, section 2):
 - trap 1: rescale when phi < rescale_threshold (default 1e-6, chosen by measurement, see
