@@ -143,6 +143,15 @@ def anchor(F, node, q_value, slope, delta_now):
 
 
 @njit(cache=True, inline="always")
+def end_trace(F, node, delta):
+    """A SAP's trace ends (l' <- 0) with its value kept: B takes its value at delta (LU line 1)
+    and A becomes 0."""
+    F[0, at(node, F_ANCHOR)] = local_update(F, node, delta)  # LU line 1
+    F[0, at(node, F_SLOPE)] = 0.0
+    F[0, at(node, F_TRACE)] = 0.0
+
+
+@njit(cache=True, inline="always")
 def evaluate_state(Q, F, I, G, C, s):
     """Q(s, a) for every action a of s, Local-Updated, into Q."""
     n_actions = U(C[C_ACTIONS])
@@ -164,9 +173,7 @@ def join_trial(F, I, G, C, s):
         return
     delta_then = delta_of_state(I, G, base)
     for node in range(base, base + n_actions):
-        F[0, at(U(node), F_ANCHOR)] = local_update(F, U(node), delta_then)  # LU line 1
-        F[0, at(U(node), F_SLOPE)] = 0.0
-        F[0, at(U(node), F_TRACE)] = 0.0
+        end_trace(F, U(node), delta_then)
         I[0, int_at(U(node), I_TRIAL)] = now
 
 
@@ -306,9 +313,7 @@ def replace_traces(F, C, s, current, delta_now, phi):
     n_actions = U(C[C_ACTIONS])
     for node in range(s * n_actions, (s + U(1)) * n_actions):
         if U(node) != current:
-            q_value = local_update(F, U(node), delta_now)  # LU lines 1-2
-            F[0, at(node, F_TRACE)] = 0.0
-            anchor(F, U(node), q_value, 0.0, delta_now)
+            end_trace(F, U(node), delta_now)  # LU lines 1-2, then l' <- 0
     C[C_UPDATES] += C[C_ACTIONS] - 1
     return 1.0 / phi
 
