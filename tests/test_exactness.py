@@ -110,3 +110,24 @@ def test_values_are_exact_while_updates_are_pending():
         probe = (s2 + 1) % 6
         np.testing.assert_allclose(fast.values(probe), dense.values(probe), rtol=0,
                                    atol=1e-9, err_msg="values(s) must apply pending updates")
+
+
+def test_a_state_left_for_more_trials_than_the_delta_ring_holds_keeps_its_value():
+    """A state whose updates are still pending when its trial ends, not seen again for more
+    trials than fast's ring of per-trial Deltas holds, reads its exact value afterwards."""
+    from qlambda.learners import fast
+    trials = 2 * fast.TRIAL_RING + 5
+    # trial 0: 0 -> 1 -> 2 -> goal (state 0's trace collects the errors of the later steps);
+    # then one-step trials from state 3 only; last, a look at state 0
+    states = np.array([0, 1, 2] + [3] * trials + [0])
+    actions = np.array([1, 2, 0] + [1] * trials + [0])
+    rewards = np.array([-1.0, -1.0, 10.0] + [1.0] * trials + [-1.0])
+    next_states = np.array([1, 2, 4] + [4] * trials + [1])
+    terminals = np.array([False, False, True] + [True] * trials + [False])
+    stream = (states, actions, rewards, next_states, terminals)
+    params = dict(gamma=0.9, lam=0.9, alpha0=0.5, **NO_CUTOFF)
+    dense = replay("naive", 5, 3, stream, **params)
+    assert dense[0, 1] != -0.5, "state 0's first action should have learnt from its trace"
+    err = relative_error(replay("fast", 5, 3, stream, **params), dense)
+    assert err <= TOLERANCE, (f"Fast Q(lambda) lost a pending update across {trials} trials "
+                              f"(the Delta ring wraps every {fast.TRIAL_RING}): {err:.2e}")

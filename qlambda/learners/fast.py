@@ -22,8 +22,11 @@ Deviations from the printed pseudo-code, each needed for exactness (NOTES.md, se
 - trap 4: membership of H has its own record (its position in H), not visited(s, a).
 A SAP leaves H when its true trace is at most trace_floor (default rescale_threshold**2, so
 a trace survives about two rescales); trace_floor = 0 drops only traces that are exactly 0.
-Per-trial Deltas live in a ring of TRIAL_RING slots; a sweep settles H before a slot is
-reused, so no SAP with a trace can refer to an overwritten Delta.
+H holds SAPs of the current trial only: end_trial empties it (the traces of the trial ended
+with it, and their states settle when next updated, join_trial).
+Per-trial Deltas live in a ring of TRIAL_RING slots; every TRIAL_RING - 1 trials the states
+last seen in earlier trials are settled (settle_ended_trials), so no SAP can refer to an
+overwritten Delta.
 
 Layout and order, chosen for speed (README, Speed); none changes a result beyond rounding:
 - B and A, not Q and delta: reading a SAP is two loads and a multiply-add, and GU line 1
@@ -34,7 +37,8 @@ Layout and order, chosen for speed (README, Speed); none changes a result beyond
   multiply-add between V(s_{t+1}) and the next action selection, which reads them;
 - multiply-adds rounded once (fma), so a Local Update is one instruction;
 - H is a dense array with each member's position (O(1) insert and delete, and a sweep that
-  reads memory in order);
+  reads memory in order); positions count from an origin that end_trial moves past every
+  position recorded so far, so emptying H is O(1) and a sweep has no trial to test;
 - indices are unsigned and the hot path has one data-dependent branch, join_trial's, taken
   on a state's first update in a trial: whether s_{t+1} was last seen in this trial, or a
   SAP is already in H, is a coin flip a processor mispredicts, so those are selects.
@@ -58,10 +62,10 @@ U = np.uint64  # an unsigned index needs no negative-index wraparound code
 # I the occurrence count k and the trial of the SAP's state
 F_WIDTH, F_ANCHOR, F_SLOPE, F_TRACE = 3, 0, 1, 2
 I_WIDTH, I_VISITS, I_TRIAL = 2, 0, 1
-H_LIST, H_POSITION = 0, 1  # H[H_LIST, :length] the members; H[H_POSITION, node] or -1
+H_LIST, H_POSITION = 0, 1  # H[H_LIST, :length] the members; a member's origin + position
 G_GAMMA, G_GAMMA_LAMBDA, G_PHI, G_THRESHOLD, G_FLOOR, G_ALPHA0, G_BETA, G_RING = range(8)
 G_RATES = G_RING + TRIAL_RING  # Delta_M of trial M: G[G_RING + M % TRIAL_RING]
-C_REPLACING, C_TRIAL, C_SWEPT_TRIAL, C_SYNCED, C_H_LENGTH = range(2, 7)
+C_REPLACING, C_TRIAL, C_SETTLED_TRIAL, C_SYNCED, C_H_LENGTH, C_H_ORIGIN = range(2, 8)
 
 
 def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
@@ -76,7 +80,7 @@ def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
     G = np.zeros(G_RATES + RATE_TABLE)
     G[:G_RING] = gamma, gamma * lam, 1.0, rescale_threshold, trace_floor, alpha0, beta
     fill_rates(G, alpha0, beta)
-    C = np.array([n_actions, 0, int(replacing), 0, 0, -1, 0], dtype=np.int64)
+    C = np.array([n_actions, 0, int(replacing), 0, 0, -1, 0, 0], dtype=np.int64)
     return np.zeros(n_saps), F, np.zeros((1, I_WIDTH * n_saps), dtype=np.int64), H, G, C
 
 
@@ -320,13 +324,16 @@ def replace_traces(F, C, s, current, delta_now, phi):
 
 @njit(cache=True, inline="always")
 def join_history(H, C, node):
-    """Addendum: (s_t, a_t) joins H unless it is in it, by its own record (trap 4). Written
-    without a branch: the member slot past the end is always written (hence the spare slot)."""
+    """Addendum: (s_t, a_t) joins H unless it is in it, by its own record (trap 4): its
+    position plus the trial's origin, so a record below the origin is not a member (it left
+    H, or its trial ended). Written without a branch: the member slot past the end is always
+    written (hence the spare slot)."""
     length = C[C_H_LENGTH]
+    origin = C[C_H_ORIGIN]
     position = H[H_POSITION, node]
-    joins = position < 0
+    joins = position < origin
     H[H_LIST, U(length)] = node
-    H[H_POSITION, node] = length if joins else position
+    H[H_POSITION, node] = origin + length if joins else position
     C[C_H_LENGTH] = length + np.int64(joins)
 
 
@@ -334,42 +341,54 @@ def join_history(H, C, node):
 def rescale(Q, F, I, H, G, C):
     """The machine-precision addendum: fold phi into every live l', restart Delta and phi.
 
-    The products phi l' (the true traces) are unchanged; traces at most trace_floor leave H,
-    and so do traces of an earlier trial (they ended with it). Without branches, and
+    The products phi l' (the true traces) are unchanged; traces at most trace_floor leave H.
+    Every member of H is of this trial (end_trial empties it). Without branches, and
     compacting H in the same pass.
     """
     phi, floor = G[G_PHI], G[G_FLOOR]
-    now = C[C_TRIAL]
+    slot = delta_slot(C[C_TRIAL])
+    delta_now = G[slot]
     length = C[C_H_LENGTH]
+    origin = C[C_H_ORIGIN]
     kept = 0
     for i in range(U(length)):
         node = U(H[H_LIST, i])
-        last = I[0, int_at(node, I_TRIAL)]
-        q_value = local_update(F, node, G[delta_slot(last)])  # Local Update (LU lines 1-2)
+        q_value = local_update(F, node, delta_now)  # Local Update (LU lines 1-2)
         scaled_trace = F[0, at(node, F_TRACE)] * phi  # l'(s, a) <- l'(s, a) phi
-        live = (scaled_trace > floor) & (last == now)  # a negligible or ended trace leaves H
+        live = scaled_trace > floor  # a negligible trace leaves H
         F[0, at(node, F_TRACE)] = scaled_trace if live else 0.0
         F[0, at(node, F_SLOPE)] = F[0, at(node, F_SLOPE)] * phi if live else 0.0
         F[0, at(node, F_ANCHOR)] = q_value  # delta(s, a) <- Delta <- 0: B = Q
         H[H_LIST, U(kept)] = node
-        H[H_POSITION, node] = kept if live else -1
+        H[H_POSITION, node] = origin + kept if live else -1
         kept += np.int64(live)
     C[C_H_LENGTH] = kept
     C[C_UPDATES] += length
-    G[delta_slot(now)] = 0.0  # Delta <- 0
+    G[slot] = 0.0  # Delta <- 0
     G[G_PHI] = 1.0  # phi <- 1
-    C[C_SWEPT_TRIAL] = now
 
 
 @njit(cache=True)
 def end_trial(Q, F, I, H, G, C):
-    """Multi-trial: phi <- 1, N <- N + 1, Delta_N <- 0; traces reset lazily, so O(1)."""
-    if C[C_TRIAL] - C[C_SWEPT_TRIAL] >= TRIAL_RING - 1:
-        rescale(Q, F, I, H, G, C)  # settle H before the ring slot of its oldest trial is reused
+    """Multi-trial: phi <- 1, N <- N + 1, Delta_N <- 0; traces reset lazily (join_trial) and
+    H emptied, so O(1)."""
+    if C[C_TRIAL] - C[C_SETTLED_TRIAL] >= TRIAL_RING - 1:
+        settle_ended_trials(F, I, G, C)  # before the ring slot of the oldest trial is reused
+    C[C_H_ORIGIN] += H.shape[1]  # every position recorded so far is below it: H is empty
+    C[C_H_LENGTH] = 0
     C[C_TRIAL] += 1
     G[delta_slot(C[C_TRIAL])] = 0.0
     G[G_PHI] = 1.0
     C[C_SYNCED] = -1
+
+
+@njit(cache=True)
+def settle_ended_trials(F, I, G, C):
+    """Every state last seen in an earlier trial takes its final values (join_trial), so no
+    SAP refers to an earlier trial's Delta any more: once every TRIAL_RING - 1 trials."""
+    for s in range(U(I.shape[1]) // (U(I_WIDTH) * U(C[C_ACTIONS]))):
+        join_trial(F, I, G, C, U(s))
+    C[C_SETTLED_TRIAL] = C[C_TRIAL]
 
 
 @njit(cache=True)
