@@ -2,9 +2,10 @@
 the Q-value is needed.
 
 Globals: phi_t = (gamma lambda)^t and Delta = sum_i e_i phi_i, one Delta per trial so that
-ending a trial is O(1). Per SAP the paper keeps Q(s, a), alpha_k(s, a), a scaled trace
-l'(s, a) (true trace l = phi_t l') and delta(s, a), the Delta it was last brought up to; and
-its trial, the paper's visited(s, a) of the multi-trial section.
+ending a trial is O(1) (amortised: see settle_ended_trials). Per SAP the paper keeps
+Q(s, a), alpha_k(s, a), a scaled trace l'(s, a) (true trace l = phi_t l') and delta(s, a),
+the Delta it was last brought up to; and its trial, the paper's visited(s, a) of the
+multi-trial section.
 
 Stored here in place of Q(s, a) and delta(s, a): the anchor B = Q - alpha_k l' delta and the
 slope A = alpha_k l'. A Local Update leaves both as they are (LU line 1 adds A (Delta -
@@ -19,7 +20,8 @@ Deviations from the printed pseudo-code, each needed for exactness (NOTES.md, se
 - trap 1: rescale when phi < rescale_threshold (default 1e-6, chosen by measurement, see
   the README), not at the printed 1e-16;
 - trap 3: replacing traces Local-Update every action of s_t before zeroing them;
-- trap 4: membership of H has its own record (its position in H), not visited(s, a).
+- trap 4: membership of H has its own record (its position in H, counted from the
+  trial's origin), not visited(s, a).
 A SAP leaves H when its true trace is at most trace_floor (default rescale_threshold**2, so
 a trace survives about two rescales); trace_floor = 0 drops only traces that are exactly 0.
 H holds SAPs of the current trial only: end_trial empties it (the traces of the trial ended
@@ -62,7 +64,8 @@ U = np.uint64  # an unsigned index needs no negative-index wraparound code
 # I the occurrence count k and the trial of the SAP's state
 F_WIDTH, F_ANCHOR, F_SLOPE, F_TRACE = 3, 0, 1, 2
 I_WIDTH, I_VISITS, I_TRIAL = 2, 0, 1
-H_LIST, H_POSITION = 0, 1  # H[H_LIST, :length] the members; a member's origin + position
+H_LIST, H_POSITION = 0, 1  # H[H_LIST, :length] the members; H[H_POSITION, node] a member's
+# origin + position, below the origin for a SAP not in H (-1, or a record of an earlier trial)
 G_GAMMA, G_GAMMA_LAMBDA, G_PHI, G_THRESHOLD, G_FLOOR, G_ALPHA0, G_BETA, G_RING = range(8)
 G_RATES = G_RING + TRIAL_RING  # Delta_M of trial M: G[G_RING + M % TRIAL_RING]
 C_REPLACING, C_TRIAL, C_SETTLED_TRIAL, C_SYNCED, C_H_LENGTH, C_H_ORIGIN = range(2, 8)
@@ -371,7 +374,7 @@ def rescale(Q, F, I, H, G, C):
 @njit(cache=True)
 def end_trial(Q, F, I, H, G, C):
     """Multi-trial: phi <- 1, N <- N + 1, Delta_N <- 0; traces reset lazily (join_trial) and
-    H emptied, so O(1)."""
+    H emptied, so O(1), except once every TRIAL_RING - 1 trials (settle_ended_trials)."""
     if C[C_TRIAL] - C[C_SETTLED_TRIAL] >= TRIAL_RING - 1:
         settle_ended_trials(F, I, G, C)  # before the ring slot of the oldest trial is reused
     C[C_H_ORIGIN] += H.shape[1]  # every position recorded so far is below it: H is empty
