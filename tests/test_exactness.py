@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 import qlambda
 from qlambda.experiment import random_walk
+from qlambda.learners.fast import TRIAL_RING
 from tests.mdp import random_mdp_experience, relative_error, replay
 
 LAMBDAS = (0.3, 0.7, 0.95, 0.99, 1.0)
@@ -115,8 +116,7 @@ def test_values_are_exact_while_updates_are_pending():
 def test_a_state_left_for_more_trials_than_the_delta_ring_holds_keeps_its_value():
     """A state whose updates are still pending when its trial ends, not seen again for more
     trials than fast's ring of per-trial Deltas holds, reads its exact value afterwards."""
-    from qlambda.learners import fast
-    trials = 2 * fast.TRIAL_RING + 5
+    trials = 2 * TRIAL_RING + 5
     # trial 0: 0 -> 1 -> 2 -> goal (state 0's trace collects the errors of the later steps);
     # then one-step trials from state 3 only; last, a look at state 0
     states = np.array([0, 1, 2] + [3] * trials + [0])
@@ -130,4 +130,4 @@ def test_a_state_left_for_more_trials_than_the_delta_ring_holds_keeps_its_value(
     assert dense[0, 1] != -0.5, "state 0's first action should have learnt from its trace"
     err = relative_error(replay("fast", 5, 3, stream, **params), dense)
     assert err <= TOLERANCE, (f"Fast Q(lambda) lost a pending update across {trials} trials "
-                              f"(the Delta ring wraps every {fast.TRIAL_RING}): {err:.2e}")
+                              f"(the Delta ring wraps every {TRIAL_RING}): {err:.2e}")

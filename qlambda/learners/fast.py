@@ -68,7 +68,7 @@ H_LIST, H_POSITION = 0, 1  # H[H_LIST, :length] the members; H[H_POSITION, node]
 # origin + position, below the origin for a SAP not in H (-1, or a record of an earlier trial)
 G_GAMMA, G_GAMMA_LAMBDA, G_PHI, G_THRESHOLD, G_FLOOR, G_ALPHA0, G_BETA, G_RING = range(8)
 G_RATES = G_RING + TRIAL_RING  # Delta_M of trial M: G[G_RING + M % TRIAL_RING]
-C_REPLACING, C_TRIAL, C_SETTLED_TRIAL, C_SYNCED, C_H_LENGTH, C_H_ORIGIN = range(2, 8)
+C_REPLACING, C_TRIAL, C_SYNCED, C_H_LENGTH, C_H_ORIGIN = range(2, 7)
 
 
 def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
@@ -83,7 +83,7 @@ def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
     G = np.zeros(G_RATES + RATE_TABLE)
     G[:G_RING] = gamma, gamma * lam, 1.0, rescale_threshold, trace_floor, alpha0, beta
     fill_rates(G, alpha0, beta)
-    C = np.array([n_actions, 0, int(replacing), 0, 0, -1, 0, 0], dtype=np.int64)
+    C = np.array([n_actions, 0, int(replacing), 0, -1, 0, 0], dtype=np.int64)
     return np.zeros(n_saps), F, np.zeros((1, I_WIDTH * n_saps), dtype=np.int64), H, G, C
 
 
@@ -375,8 +375,8 @@ def rescale(Q, F, I, H, G, C):
 def end_trial(Q, F, I, H, G, C):
     """Multi-trial: phi <- 1, N <- N + 1, Delta_N <- 0; traces reset lazily (join_trial) and
     H emptied, so O(1), except once every TRIAL_RING - 1 trials (settle_ended_trials)."""
-    if C[C_TRIAL] - C[C_SETTLED_TRIAL] >= TRIAL_RING - 1:
-        settle_ended_trials(F, I, G, C)  # before the ring slot of the oldest trial is reused
+    if C[C_TRIAL] % (TRIAL_RING - 1) == 0:  # then no state is of a trial whose ring slot
+        settle_ended_trials(F, I, G, C)  # the next TRIAL_RING - 1 trials reuse
     C[C_H_ORIGIN] += H.shape[1]  # every position recorded so far is below it: H is empty
     C[C_H_LENGTH] = 0
     C[C_TRIAL] += 1
@@ -391,7 +391,6 @@ def settle_ended_trials(F, I, G, C):
     SAP refers to an earlier trial's Delta any more: once every TRIAL_RING - 1 trials."""
     for s in range(U(I.shape[1]) // (U(I_WIDTH) * U(C[C_ACTIONS]))):
         join_trial(F, I, G, C, U(s))
-    C[C_SETTLED_TRIAL] = C[C_TRIAL]
 
 
 @njit(cache=True)
