@@ -3,10 +3,12 @@
     python -m jobs.bench [--steps 2000000] [--repeat 3] [--json out.json]
 
 Every kernel is compiled and warmed up first; each system then runs ``--steps`` steps of
-the paper's loop ``--repeat`` times. A run is deterministic, so its block k (10,000 steps)
-does the same work in every repeat: the figure is the sum over blocks of each block's
-fastest repeat: the run as the least disturbed machine would have timed it (on a shared
-machine, whole repeats of one run differ by 30% and more). Targets (issue 2): Q-learning
+the paper's loop ``--repeat`` times, the repeats taken in turn (every system once, then
+every system again), so a minutes-long slow phase of a shared machine reaches all systems
+in a repeat alike. A run is deterministic, so its block k (10,000 steps) does the same work
+in every repeat: the figure is the sum over blocks of each block's fastest repeat: the run
+as the least disturbed machine would have timed it (on a shared machine, whole repeats of
+one run differ by 30% and more). Targets (issue 2): Q-learning
 near a plain compiled loop; Fast Q(lambda) <= 1.7x Q-learning at every lambda and max/min
 across lambda <= 1.25; PW at lambda = 0.95 >= 3x Fast, growing with lambda.
 
@@ -115,18 +117,22 @@ def measure(steps, repeat, naive_steps):
     walk = random_walk(maze, steps, seed=0)
     for _, name, lam, beta in systems():  # compile the replay kernels before any timing
         time_updates(maze, name, lam, beta, tuple(column[:10] for column in walk))
-    plain = [time_plain(maze, steps) for _ in range(repeat)]
+    plain, runs, alone = [], {label: [] for label, *_ in systems()}, {}
+    for _ in range(repeat):  # round-robin: each repeat times every system, so a phase of a
+        plain.append(time_plain(maze, steps))  # slow machine reaches all of them alike
+        for label, name, lam, beta in systems():
+            n = naive_steps if name == "naive" else steps
+            runs[label].append(time_system(maze, name, lam, beta, n))
+            part = tuple(column[:n] for column in walk)
+            alone.setdefault(label, []).append(time_updates(maze, name, lam, beta, part))
     rows = {"plain compiled loop": dict(ns_per_step=ns_per_step(plain, steps),
                                         alone_ns_per_step=None, updates_per_step=1.0,
                                         steps=steps)}
-    for label, name, lam, beta in systems():
+    for label, name, _, _ in systems():
         n = naive_steps if name == "naive" else steps
-        runs = [time_system(maze, name, lam, beta, n) for _ in range(repeat)]
-        part = tuple(column[:n] for column in walk)
-        alone = [time_updates(maze, name, lam, beta, part) for _ in range(repeat)]
-        rows[label] = dict(ns_per_step=ns_per_step([r[0] for r in runs], n),
-                           alone_ns_per_step=ns_per_step(alone, n),
-                           updates_per_step=runs[0][1], steps=n)
+        rows[label] = dict(ns_per_step=ns_per_step([r[0] for r in runs[label]], n),
+                           alone_ns_per_step=ns_per_step(alone[label], n),
+                           updates_per_step=runs[label][0][1], steps=n)
     return rows
 
 

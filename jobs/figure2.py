@@ -13,8 +13,10 @@ selection in s_t, |A| for V(s_{t+1}), the chosen SAP, and about 2 for the occasi
 rescaling sweeps (each SAP is swept about twice before its trace falls below ε_m), whose
 spikes the average hardly feels. Our counter counts the chosen SAP twice (its Local Update
 and line 7 of Global Update), so it reads 2|A| + 4 where the paper says 2|A| + 3.
-As in the paper, ε_m = ε = 1e-6 and a SAP leaves H once its trace falls below ε_m
-(``trace_floor`` = ε; the core's default keeps traces one rescale longer, for exactness).
+As in the paper, Fast Q(λ) rescales by sweeping H (``rescale="sweep"``; the core's default
+rescales each state lazily, when it is next updated, and has no sweeps to show), ε_m = ε =
+1e-6 and a SAP leaves H once its trace falls below ε_m (``trace_floor`` = ε; the core's
+default keeps traces one rescale longer, for exactness).
 """
 
 from __future__ import annotations
@@ -73,7 +75,7 @@ def count_updates(algorithm: str, lam: float, *, steps: int = STEPS,
 
     learner = qlambda.make_learner(algorithm, steps + 1, n_actions, gamma=gamma, lam=lam,
                                    cutoff=epsilon, rescale_threshold=epsilon,
-                                   trace_floor=epsilon)
+                                   trace_floor=epsilon, rescale="sweep")
     per_step = np.zeros(steps, dtype=np.int64)
     for t in range(steps):
         before = learner.updates

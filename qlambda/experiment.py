@@ -94,7 +94,7 @@ def run_one(maze: Maze, algorithm: str, lam: float = 0.0, beta: float = 0.0,
             steps: int = 5_000_000, seed: int = 0, *, gamma: float = 0.99, alpha0: float = 1.0,
             trace: str = "accumulating", cutoff: float = learners.DEFAULT_CUTOFF,
             rescale_threshold: float = learners.fast.DEFAULT_RESCALE_THRESHOLD,
-            trace_floor: float | None = None, pw_rate: str = "current",
+            trace_floor: float | None = None, pw_rate: str = "current", rescale: str = "lazy",
             goal_reward: float = 1000.0,
             step_reward: float = -1.0, monitor_every: int = 10_000, final_window: int = 10_000,
             p_max_start: float = 0.5, p_max_end: float = 1.0,
@@ -110,7 +110,7 @@ def run_one(maze: Maze, algorithm: str, lam: float = 0.0, beta: float = 0.0,
     learner = learners.make_learner(
         algorithm, maze.n_states, maze.n_actions, gamma=gamma, lam=lam, beta=beta,
         alpha0=alpha0, trace=trace, cutoff=cutoff, rescale_threshold=rescale_threshold,
-        trace_floor=trace_floor, pw_rate=pw_rate)
+        trace_floor=trace_floor, pw_rate=pw_rate, rescale=rescale)
     schedule = Schedule(steps, seed, goal_reward, step_reward, monitor_every, final_window,
                         p_max_start, p_max_end, bool(reset_at_goal))
     return run_learner(learner, maze, schedule)
@@ -167,8 +167,10 @@ def warm_up() -> None:
     from .maze import generate_maze
 
     tiny = generate_maze(0, size=4, blocked=0.0)
-    for name in learners.KINDS:
-        warm = learners.make_learner(name, tiny.n_states, tiny.n_actions, gamma=0.9, lam=0.5)
+    kinds = [(name, "lazy") for name in learners.KINDS] + [("fast", "sweep")]
+    for name, rescale in kinds:
+        warm = learners.make_learner(name, tiny.n_states, tiny.n_actions, gamma=0.9, lam=0.5,
+                                     rescale=rescale)
         loop.run_block(warm.kernel.KIND, warm.state, tiny.next_state, tiny.start_state,
                        tiny.goal_state, rng.make_rng(0), 0, 100, 100, 0.5, 1.0, -1.0, 10.0,
                        True, tiny.start_state)

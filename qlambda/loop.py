@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from . import rng
-from .learners import fast, naive, pw, q
+from .learners import fast, fast_sweep, naive, pw, q
 
 # The 24 orders of four actions: taking the first maximum in a uniformly drawn order breaks
 # ties uniformly at random in one pass (counting ties first made selection twice as slow).
@@ -74,6 +74,8 @@ def prepare(kind, Q, F, I, H, G, C, s):
     """The learner's work before an action is selected in s (Fast Q(lambda)'s Local Updates)."""
     if kind == fast.KIND:
         fast.prepare(Q, F, I, H, G, C, s)
+    elif kind == fast_sweep.KIND:
+        fast_sweep.prepare(Q, F, I, H, G, C, s)
 
 
 @njit(cache=True, inline="always")
@@ -83,6 +85,8 @@ def update(kind, Q, F, I, H, G, C, s, a, r, s_next, terminal):
         q.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
     elif kind == fast.KIND:
         fast.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
+    elif kind == fast_sweep.KIND:
+        fast_sweep.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
     elif kind == pw.KIND:
         pw.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
     else:
@@ -174,6 +178,13 @@ def run_block_fast(st, next_state, start, goal, state_rng, t_begin, n_steps, tot
 
 
 @njit(cache=True, _nrt=False, error_model="numpy")
+def run_block_fast_sweep(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
+                         p_start, p_end, step_reward, goal_reward, episodic, s):
+    return run_steps(fast_sweep.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
+                     total_steps, p_start, p_end, step_reward, goal_reward, episodic, s)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
 def run_block_naive(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
                     p_start, p_end, step_reward, goal_reward, episodic, s):
     return run_steps(naive.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
@@ -196,14 +207,19 @@ def replay_fast(st, states, actions, rewards, next_states, terminals):
 
 
 @njit(cache=True, _nrt=False, error_model="numpy")
+def replay_fast_sweep(st, states, actions, rewards, next_states, terminals):
+    replay_steps(fast_sweep.KIND, st, states, actions, rewards, next_states, terminals)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
 def replay_naive(st, states, actions, rewards, next_states, terminals):
     replay_steps(naive.KIND, st, states, actions, rewards, next_states, terminals)
 
 
 _RUN_BLOCK = {q.KIND: run_block_q, pw.KIND: run_block_pw, fast.KIND: run_block_fast,
-              naive.KIND: run_block_naive}
+              fast_sweep.KIND: run_block_fast_sweep, naive.KIND: run_block_naive}
 _REPLAY = {q.KIND: replay_q, pw.KIND: replay_pw, fast.KIND: replay_fast,
-           naive.KIND: replay_naive}
+           fast_sweep.KIND: replay_fast_sweep, naive.KIND: replay_naive}
 
 
 def run_block(kind, st, *args):

@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 
 import qlambda
 from qlambda.experiment import random_walk
-from qlambda.learners.fast import TRIAL_RING
+from qlambda.learners.fast import EPOCH_RING
+from qlambda.learners.fast_sweep import TRIAL_RING
 from tests.mdp import random_mdp_experience, relative_error, replay
 
 LAMBDAS = (0.3, 0.7, 0.95, 0.99, 1.0)
@@ -16,6 +17,8 @@ GAMMAS = (0.9, 0.99, 1.0)
 TRACES = ("accumulating", "replacing")
 TOLERANCE = 1e-8  # relative to max |Q|
 NO_CUTOFF = dict(cutoff=0.0, trace_floor=0.0)
+# the learners compared with the dense Q(lambda): name, make_learner options
+EXACT = {"pw": ("pw", {}), "fast": ("fast", {}), "fast (sweep)": ("fast", dict(rescale="sweep"))}
 
 
 @pytest.fixture(scope="module")
@@ -35,9 +38,9 @@ def maze_stream():
 def test_pw_and_fast_equal_dense_q_lambda_on_a_random_mdp(mdp_stream, lam, gamma, trace):
     params = dict(gamma=gamma, lam=lam, alpha0=0.05, trace=trace, **NO_CUTOFF)
     dense = replay("naive", 20, 4, mdp_stream, **params)
-    for name in ("pw", "fast"):
-        err = relative_error(replay(name, 20, 4, mdp_stream, **params), dense)
-        assert err <= TOLERANCE, f"{name} differs from dense Q(lambda) by {err:.2e} (relative)"
+    for label, (name, options) in EXACT.items():
+        err = relative_error(replay(name, 20, 4, mdp_stream, **params, **options), dense)
+        assert err <= TOLERANCE, f"{label} differs from dense Q(lambda) by {err:.2e} (relative)"
 
 
 @pytest.mark.parametrize("trace", TRACES)
@@ -48,9 +51,9 @@ def test_pw_and_fast_equal_dense_q_lambda_on_a_maze_walk(maze_stream, lam, gamma
     params = dict(gamma=gamma, lam=lam, alpha0=0.1, trace=trace, **NO_CUTOFF)
     dense = replay("naive", maze.n_states, 4, stream, **params)
     assert np.abs(dense).max() > 1.0, "the walk should have reached the goal and learnt"
-    for name in ("pw", "fast"):
-        err = relative_error(replay(name, maze.n_states, 4, stream, **params), dense)
-        assert err <= TOLERANCE, f"{name} differs from dense Q(lambda) by {err:.2e} on a maze"
+    for label, (name, options) in EXACT.items():
+        err = relative_error(replay(name, maze.n_states, 4, stream, **params, **options), dense)
+        assert err <= TOLERANCE, f"{label} differs from dense Q(lambda) by {err:.2e} on a maze"
 
 
 @settings(max_examples=40, deadline=None)
@@ -67,10 +70,12 @@ def test_fast_and_pw_equal_dense_on_any_random_mdp(n_states, n_actions, seed, la
     params = dict(gamma=gamma, lam=lam, alpha0=alpha0, trace=trace, **NO_CUTOFF)
     dense = replay("naive", n_states, n_actions, stream, **params)
     pw = replay("pw", n_states, n_actions, stream, **params)
-    fast = replay("fast", n_states, n_actions, stream, rescale_threshold=rescale_threshold,
-                  **params)
     assert relative_error(pw, dense) <= TOLERANCE, "PW differs from dense Q(lambda)"
-    assert relative_error(fast, dense) <= TOLERANCE, "Fast Q(lambda) differs from dense"
+    for rescale in ("lazy", "sweep"):
+        fast = replay("fast", n_states, n_actions, stream, rescale_threshold=rescale_threshold,
+                      rescale=rescale, **params)
+        assert relative_error(fast, dense) <= TOLERANCE, \
+            f"Fast Q(lambda), {rescale} rescale, differs from dense"
 
 
 @pytest.mark.parametrize("gamma", GAMMAS)
@@ -89,10 +94,12 @@ def test_fast_lambda_zero_run_is_the_q_learning_run():
         assert fast[key] == q[key], f"Fast Q(0) and Q-learning runs differ in {key}"
 
 
-@pytest.mark.parametrize("name", ["q", "pw", "fast", "naive"])
-def test_step_api_and_compiled_replay_give_the_same_table(name):
+@pytest.mark.parametrize("name, rescale", [("q", "lazy"), ("pw", "lazy"), ("fast", "lazy"),
+                                           ("fast", "sweep"), ("naive", "lazy")])
+def test_step_api_and_compiled_replay_give_the_same_table(name, rescale):
     stream = random_mdp_experience(n_states=8, n_actions=3, steps=3000, seed=7)
-    params = dict(gamma=0.95, lam=0.9, alpha0=0.2, beta=0.3, trace="replacing", cutoff=0.01)
+    params = dict(gamma=0.95, lam=0.9, alpha0=0.2, beta=0.3, trace="replacing", cutoff=0.01,
+                  rescale=rescale)
     compiled = replay(name, 8, 3, stream, **params)
     learner = qlambda.make_learner(name, 8, 3, **params)
     for s, a, r, s2, done in zip(*stream, strict=True):
@@ -113,10 +120,12 @@ def test_values_are_exact_while_updates_are_pending():
                                    atol=1e-9, err_msg="values(s) must apply pending updates")
 
 
-def test_a_state_left_for_more_trials_than_the_delta_ring_holds_keeps_its_value():
+@pytest.mark.parametrize("rescale, ring", [("lazy", EPOCH_RING), ("sweep", TRIAL_RING)])
+def test_a_state_left_for_more_trials_than_the_delta_ring_holds_keeps_its_value(rescale, ring):
     """A state whose updates are still pending when its trial ends, not seen again for more
-    trials than fast's ring of per-trial Deltas holds, reads its exact value afterwards."""
-    trials = 2 * TRIAL_RING + 5
+    trials than fast's ring (of epochs; of per-trial Deltas for the sweep) holds, reads its
+    exact value afterwards."""
+    trials = 2 * ring + 5
     # trial 0: 0 -> 1 -> 2 -> goal (state 0's trace collects the errors of the later steps);
     # then one-step trials from state 3 only; last, a look at state 0
     states = np.array([0, 1, 2] + [3] * trials + [0])
@@ -128,6 +137,6 @@ def test_a_state_left_for_more_trials_than_the_delta_ring_holds_keeps_its_value(
     params = dict(gamma=0.9, lam=0.9, alpha0=0.5, **NO_CUTOFF)
     dense = replay("naive", 5, 3, stream, **params)
     assert dense[0, 1] != -0.5, "state 0's first action should have learnt from its trace"
-    err = relative_error(replay("fast", 5, 3, stream, **params), dense)
-    assert err <= TOLERANCE, (f"Fast Q(lambda) lost a pending update across {trials} trials "
-                              f"(the Delta ring wraps every {TRIAL_RING}): {err:.2e}")
+    err = relative_error(replay("fast", 5, 3, stream, rescale=rescale, **params), dense)
+    assert err <= TOLERANCE, (f"Fast Q(lambda), {rescale} rescale, lost a pending update "
+                              f"across {trials} trials (its ring wraps every {ring}): {err:.2e}")

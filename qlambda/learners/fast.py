@@ -1,49 +1,58 @@
 """Fast Q(lambda) (Wiering & Schmidhuber 1998, Sect. 3): every Q update is postponed until
-the Q-value is needed.
+the Q-value is needed, and so is the machine-precision rescale.
 
-Globals: phi_t = (gamma lambda)^t and Delta = sum_i e_i phi_i, one Delta per trial so that
-ending a trial is O(1) (amortised: see settle_ended_trials). Per SAP the paper keeps
-Q(s, a), alpha_k(s, a), a scaled trace l'(s, a) (true trace l = phi_t l') and delta(s, a),
-the Delta it was last brought up to; and its trial, the paper's visited(s, a) of the
-multi-trial section.
+Globals: phi_t = (gamma lambda)^t and Delta = sum_i e_i phi_i since the last rescale. Per SAP
+the paper keeps Q(s, a), alpha_k(s, a), a scaled trace l'(s, a) (true trace l = phi_t l') and
+delta(s, a), the Delta it was last brought up to; and its trial, the paper's visited(s, a) of
+the multi-trial section.
 
 Stored here in place of Q(s, a) and delta(s, a): the anchor B = Q - alpha_k l' delta and the
 slope A = alpha_k l'. A Local Update leaves both as they are (LU line 1 adds A (Delta -
-delta) to Q, LU line 2 sets delta to Delta), so the current Q(s, a) is B + A Delta_M, Delta_M
-the Delta of the SAP's trial: a Local Update is that one multiply-add and stores nothing.
-B and A change only where alpha_k or l' does: at GU lines 7-8, for (s_t, a_t) with its new
-value, and where traces end or are rescaled (join_trial, replace_traces, rescale), with each
-value kept.
-Q holds the values of the state an action is selected in (see prepare and carry_four).
+delta) to Q, LU line 2 sets delta to Delta), so the current Q(s, a) is B + A Delta: a Local
+Update is that one multiply-add and stores nothing. B and A change only where alpha_k or l'
+does: at GU lines 7-8, for (s_t, a_t) with its new value, and where traces are rescaled or
+end (join_epoch, replace_traces), with each value kept.
+
+The rescale is lazy, as the paper makes the trial reset lazy. Time is cut into epochs: one
+ends at every rescale (phi_t < rescale_threshold) and at every trial end. Each state carries
+the epoch its B and A refer to. For epoch e the ring holds c_e and g_e: the Delta a SAP of
+epoch e has collected in the epochs closed since, and the factor its trace has been scaled
+by since (the phi of each rescale; 0 once a trial ended). So a SAP of epoch e reads Q = B +
+A (c_e + g_e Delta), and the first update of its state in a later epoch re-anchors it there
+(join_epoch: B += A c_e, A and l' times g_e), which is the addendum's Local Update, l' <- l'
+phi and delta <- 0 for that state, done when it is next needed. Closing an epoch updates
+the ring entries still live, a handful (close_epoch), and no SAP is visited: there is no
+history list H and no sweep. (learners/fast_sweep.py is the paper's eager form, with H and
+its sweeps, for the paper's Figure 2: rescale="sweep".)
 
 Deviations from the printed pseudo-code, each needed for exactness (NOTES.md, section 2):
 - trap 1: rescale when phi < rescale_threshold (default 1e-6, chosen by measurement, see
   the README), not at the printed 1e-16;
 - trap 3: replacing traces Local-Update every action of s_t before zeroing them;
-- trap 4: membership of H has its own record (its position in H, counted from the
-  trial's origin), not visited(s, a).
-A SAP leaves H when its true trace is at most trace_floor (default rescale_threshold**2, so
-a trace survives about two rescales); trace_floor = 0 drops only traces that are exactly 0.
-H holds SAPs of the current trial only: end_trial empties it (the traces of the trial ended
-with it, and their states settle when next updated, join_trial).
-Per-trial Deltas live in a ring of TRIAL_RING slots; every TRIAL_RING - 1 trials the states
-last seen in earlier trials are settled (settle_ended_trials), so no SAP can refer to an
-overwritten Delta.
+- trap 4 does not arise: there is no H, so no membership to record.
+An epoch's traces are dropped (g_e <- 0) once every trace of it is at most trace_floor
+(default rescale_threshold**2): g_e <= trace_floor rescale_threshold gamma lambda (1 - gamma
+lambda), as a true trace l' phi is below 1 / (1 - gamma lambda) and l' below 1 / (phi (1 -
+gamma lambda)) with phi >= rescale_threshold gamma lambda. trace_floor = 0 keeps a trace
+until its factor is below 1e-280 (a product of subnormals would slow every step).
+The ring has EPOCH_RING slots; every EPOCH_RING - 1 epochs every state is re-anchored
+(settle_epochs), so no SAP can refer to an overwritten slot.
 
 Layout and order, chosen for speed (README, Speed); none changes a result beyond rounding:
 - B and A, not Q and delta: reading a SAP is two loads and a multiply-add, and GU line 1
-  stores nothing (with Q and delta it stored four fields of each action of s_{t+1});
-- the fields of a SAP sit together (F: B, A, l'; I: k and the trial), so a state's actions
-  are one run of memory; all actions of a state share one trial (join_trial);
+  stores nothing;
+- l' is not stored: it is A / alpha_k, and GU line 8 is A <- (alpha_k / alpha_{k-1}) A +
+  alpha_k / phi_t (a table of the ratios; 1 with a constant alpha), since nothing else
+  reads l' (the floor is an epoch's, see above); a SAP's B and A sit together in F, its k in
+  I, as int32 (counting to 2**31 - 1), and the epoch is a state's (all its actions join an
+  epoch together, join_epoch), so a state's four actions fill one 64-byte line of F and a
+  quarter of one of I: memory counts, as the mazes' arrays do not fit a core's cache;
 - s_{t+1}'s values after line 5 are written as P + R V(s_{t+1}) (carry_four): one
   multiply-add between V(s_{t+1}) and the next action selection, which reads them;
 - multiply-adds rounded once (fma), so a Local Update is one instruction;
-- H is a dense array with each member's position (O(1) insert and delete, and a sweep that
-  reads memory in order); positions count from an origin that end_trial moves past every
-  position recorded so far, so emptying H is O(1) and a sweep has no trial to test;
-- indices are unsigned and the hot path has one data-dependent branch, join_trial's, taken
-  on a state's first update in a trial: whether s_{t+1} was last seen in this trial, or a
-  SAP is already in H, is a coin flip a processor mispredicts, so those are selects.
+- indices are unsigned, and the hot path branches on data only in join_epoch, taken on a
+  state's first update in an epoch; the epoch's (c, g) apply without one (g is 0 for a state
+  of an ended trial, 1 and c 0 for one of this epoch).
 """
 
 import numpy as np
@@ -55,36 +64,47 @@ from .common import C_ACTIONS, C_UPDATES, learning_rate
 
 KIND = 2  # this learner's branch in qlambda.loop's kernels
 
-TRIAL_RING = 1024
+EPOCH_RING = 1 << 16  # slots; a state's epoch is settled before its slot is reused
 RATE_TABLE = 1 << 15  # alpha_k for k < RATE_TABLE is looked up: k**beta costs more than a step
 # (a 5M-step maze run visits the SAPs of its path once a trial, up to ~16,000 times)
 DEFAULT_RESCALE_THRESHOLD = 1e-6
+NEGLIGIBLE_FACTOR = 1e-280  # an epoch's traces scaled below it are dropped, trace_floor or not
 U = np.uint64  # an unsigned index needs no negative-index wraparound code
-# F and I are one row each, a SAP's fields side by side (see at): F holds B, A and l',
-# I the occurrence count k and the trial of the SAP's state
-F_WIDTH, F_ANCHOR, F_SLOPE, F_TRACE = 3, 0, 1, 2
-I_WIDTH, I_VISITS, I_TRIAL = 2, 0, 1
-H_LIST, H_POSITION = 0, 1  # H[H_LIST, :length] the members; H[H_POSITION, node] a member's
-# origin + position, below the origin for a SAP not in H (-1, or a record of an earlier trial)
-G_GAMMA, G_GAMMA_LAMBDA, G_PHI, G_THRESHOLD, G_FLOOR, G_ALPHA0, G_BETA, G_RING = range(8)
-G_RATES = G_RING + TRIAL_RING  # Delta_M of trial M: G[G_RING + M % TRIAL_RING]
-C_REPLACING, C_TRIAL, C_SYNCED, C_H_LENGTH, C_H_ORIGIN = range(2, 7)
+# F and I are one row each: F holds a SAP's B and A side by side (see at; l' is A / alpha_k),
+# I each SAP's occurrence count k, then from C[C_EPOCHS] on each state's epoch (epoch_at)
+F_WIDTH, F_ANCHOR, F_SLOPE = 2, 0, 1
+G_GAMMA, G_GAMMA_LAMBDA, G_PHI, G_THRESHOLD, G_FLOOR, G_ALPHA0, G_BETA, G_DELTA = range(8)
+G_RING = 8  # epoch e: c_e at G[G_RING + 2 (e % EPOCH_RING)], g_e next to it
+G_RATES = G_RING + 2 * EPOCH_RING
+G_RATIOS = G_RATES + RATE_TABLE  # alpha_k / alpha_{k-1}, for GU line 8
+C_REPLACING, C_EPOCH, C_SYNCED, C_LIVE, C_EPOCHS = range(2, 7)  # C_LIVE: the oldest epoch with
+# g > 0; C_EPOCHS: where the states' epochs start in I
 
 
 def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
               rescale_threshold, trace_floor, **_):
-    """The six arrays of qlambda.loop, with the dimensions and types every learner's have
-    (the loop's kernels type every learner's branch): F and I are a single row (see at), H
-    has a spare member slot (join_history)."""
+    """The six arrays of qlambda.loop, with the dimensions every learner's have (the loop's
+    kernels type every learner's branch): F and I are a single row (see at); H is unused."""
     n_saps = n_states * n_actions
-    F = np.zeros((1, F_WIDTH * n_saps))
-    H = np.zeros((2, n_saps + 1), dtype=np.int64)
-    H[H_POSITION, :] = -1
-    G = np.zeros(G_RATES + RATE_TABLE)
-    G[:G_RING] = gamma, gamma * lam, 1.0, rescale_threshold, trace_floor, alpha0, beta
+    gamma_lambda = gamma * lam
+    negligible = max(trace_floor * rescale_threshold * gamma_lambda * (1.0 - gamma_lambda),
+                     NEGLIGIBLE_FACTOR)
+    G = np.zeros(G_RATIOS + RATE_TABLE)
+    G[:G_RING] = (gamma, gamma_lambda, 1.0, rescale_threshold, negligible, alpha0, beta, 0.0)
+    G[G_RING + 1] = 1.0  # epoch 0: c = 0, g = 1
     fill_rates(G, alpha0, beta)
-    C = np.array([n_actions, 0, int(replacing), 0, -1, 0, 0], dtype=np.int64)
-    return np.zeros(n_saps), F, np.zeros((1, I_WIDTH * n_saps), dtype=np.int64), H, G, C
+    C = np.array([n_actions, 0, int(replacing), 0, -1, 0, n_saps], dtype=np.int64)
+    return (np.zeros(n_saps), zeros_on_lines(F_WIDTH * n_saps),
+            np.zeros((1, n_saps + n_states), dtype=np.int32), np.zeros((2, 1), dtype=np.int64),
+            G, C)
+
+
+def zeros_on_lines(n):
+    """A (1, n) row of float64 zeros starting on a 64-byte cache line, so that a state's four
+    (B, A) pairs are one line."""
+    padded = np.zeros(n + 8)
+    skip = (-padded.ctypes.data % 64) // 8
+    return padded[skip:skip + n].reshape(1, n)
 
 
 @intrinsic
@@ -98,9 +118,13 @@ def fma(typingctx, x, y, z):
 
 @njit(cache=True)
 def fill_rates(G, alpha0, beta):
-    """The table of alpha_k, computed by learning_rate itself, so a lookup is bit-identical."""
+    """The tables of alpha_k, computed by learning_rate itself, so a lookup is bit-identical,
+    and of alpha_k / alpha_{k-1} (1 for k = 1: A is 0 before a SAP's first occurrence)."""
     for k in range(1, RATE_TABLE):
         G[G_RATES + k] = learning_rate(alpha0, beta, k)
+    G[G_RATIOS + 1] = 1.0
+    for k in range(2, RATE_TABLE):
+        G[G_RATIOS + k] = G[G_RATES + k] / G[G_RATES + k - 1]
 
 
 @njit(cache=True, inline="always")
@@ -112,6 +136,14 @@ def rate(G, k):
 
 
 @njit(cache=True, inline="always")
+def rate_ratio(G, k, alpha):
+    """alpha_k / alpha_{k-1}, given alpha = alpha_k."""
+    if k < U(RATE_TABLE):
+        return G[U(G_RATIOS) + k]
+    return alpha / learning_rate(G[G_ALPHA0], G[G_BETA], k - U(1))
+
+
+@njit(cache=True, inline="always")
 def at(node, field):
     """Where a SAP's float field is in F's one row: a constant stride, so the index is one
     multiply-add (a row per SAP would cost a multiplication by a stride read from memory)."""
@@ -119,27 +151,29 @@ def at(node, field):
 
 
 @njit(cache=True, inline="always")
-def int_at(node, field):
-    """Where a SAP's int field is in I's one row."""
-    return U(I_WIDTH) * node + U(field)
+def epoch_at(C, s):
+    """Where state s's epoch is in I's one row (a SAP's k is at its node)."""
+    return U(C[C_EPOCHS]) + U(s)
 
 
 @njit(cache=True, inline="always")
-def delta_slot(trial):
-    return U(G_RING) + (U(trial) & U(TRIAL_RING - 1))
+def ring_at(epoch):
+    """Where c_e is (g_e follows); the low bits of an epoch that wrapped in int32 are kept."""
+    return U(G_RING) + U(2) * (U(epoch) & U(EPOCH_RING - 1))
 
 
 @njit(cache=True, inline="always")
 def local_update(F, node, delta):
-    """LU lines 1-2 for a SAP whose trial's Delta is delta: Q(s, a) + alpha_k (Delta -
-    delta(s, a)) l'(s, a) = B + A Delta, and delta(s, a) <- Delta leaves B and A as they are."""
+    """LU lines 1-2 for a SAP of this epoch: Q(s, a) + alpha_k (Delta - delta(s, a)) l'(s, a)
+    = B + A Delta, and delta(s, a) <- Delta leaves B and A as they are."""
     return fma(F[0, at(node, F_SLOPE)], delta, F[0, at(node, F_ANCHOR)])
 
 
 @njit(cache=True, inline="always")
-def delta_of_state(I, G, base):
-    """Delta_M of the trial M of the state whose first SAP is base."""
-    return G[delta_slot(I[0, int_at(base, I_TRIAL)])]
+def delta_seen(G, epoch):
+    """The Delta a SAP of `epoch` is Local-Updated to: c_e + g_e Delta."""
+    slot = ring_at(epoch)
+    return fma(G[slot + U(1)], G[G_DELTA], G[slot])
 
 
 @njit(cache=True, inline="always")
@@ -152,10 +186,9 @@ def anchor(F, node, q_value, slope, delta_now):
 @njit(cache=True, inline="always")
 def end_trace(F, node, delta):
     """A SAP's trace ends (l' <- 0) with its value kept: B takes its value at delta (LU line 1)
-    and A becomes 0."""
+    and A = alpha_k l' becomes 0."""
     F[0, at(node, F_ANCHOR)] = local_update(F, node, delta)  # LU line 1
     F[0, at(node, F_SLOPE)] = 0.0
-    F[0, at(node, F_TRACE)] = 0.0
 
 
 @njit(cache=True, inline="always")
@@ -163,25 +196,32 @@ def evaluate_state(Q, F, I, G, C, s):
     """Q(s, a) for every action a of s, Local-Updated, into Q."""
     n_actions = U(C[C_ACTIONS])
     base = U(s) * n_actions
-    delta = delta_of_state(I, G, base)
+    delta = delta_seen(G, I[0, epoch_at(C, s)])
     for node in range(base, base + n_actions):
         Q[node] = local_update(F, U(node), delta)  # LU lines 1-2
 
 
 @njit(cache=True, inline="always")
-def join_trial(F, I, G, C, s):
-    """Multi-trial, before (s_t, a_t) is updated: if s was last seen in an earlier trial, its
-    traces ended with that trial. Each action's B takes its final value (LU line 1 with that
-    trial's Delta), A and l' become 0, and s is of this trial."""
+def join_epoch(F, I, G, C, s):
+    """Before (s_t, a_t) is updated: if s was last anchored in an earlier epoch, the rescales
+    and trial ends since apply to it. Each action takes the Delta collected since (B += A c_e:
+    the addendum's Local Update, or the multi-trial one), and its trace the factor since (A =
+    alpha_k l' times g_e: the addendum's l' <- l' phi, or l' <- 0 after a trial end); s is of
+    this epoch."""
     n_actions = U(C[C_ACTIONS])
     base = U(s) * n_actions
-    now = C[C_TRIAL]
-    if I[0, int_at(base, I_TRIAL)] == now:
+    now = C[C_EPOCH]
+    then = I[0, epoch_at(C, s)]
+    if then == now:
         return
-    delta_then = delta_of_state(I, G, base)
+    slot = ring_at(then)
+    collected, factor = G[slot], G[slot + U(1)]
     for node in range(base, base + n_actions):
-        end_trace(F, U(node), delta_then)
-        I[0, int_at(U(node), I_TRIAL)] = now
+        slope = F[0, at(U(node), F_SLOPE)]
+        F[0, at(U(node), F_ANCHOR)] = fma(slope, collected, F[0, at(U(node), F_ANCHOR)])
+        F[0, at(U(node), F_SLOPE)] = slope * factor  # A = alpha_k l', l' <- l' phi
+    I[0, epoch_at(C, s)] = now
+    C[C_UPDATES] += C[C_ACTIONS]
 
 
 @njit(cache=True, inline="always")
@@ -210,22 +250,20 @@ def value(Q, base, n_actions):
 
 
 @njit(cache=True, inline="always")
-def step_error(G, target, v_s, phi, slot):
-    """GU lines 3 and 5, given the target r_t + gamma V(s_{t+1}): e_t phi_t and the new Delta."""
+def step_error(G, target, v_s, phi):
+    """GU lines 3 and 5, given the target r_t + gamma V(s_{t+1}): the new Delta."""
     e_phi = (target - v_s) * phi  # GU line 3: e_t = r + gamma V(s_{t+1}) - V(s_t), times phi_t
-    delta_now = G[slot] + e_phi
-    G[slot] = delta_now  # GU line 5: Delta += e_t phi_t
+    delta_now = G[G_DELTA] + e_phi
+    G[G_DELTA] = delta_now  # GU line 5: Delta += e_t phi_t
     return delta_now
 
 
 @njit(cache=True, inline="always")
-def carry_four(Q, F, I, G, C, s_next, r, v_s, phi, slot):
-    """GU line 1 for a state with four actions (the mazes), then lines 2-5, and s_{t+1}'s
-    values after line 5 into Q for the next selection there (the Local Updates line 1
-    carried on to the new Delta). Returns r_t + gamma V(s_{t+1}) and the new Delta."""
-    base = U(4) * s_next
-    last = I[0, int_at(base, I_TRIAL)]
-    delta_then = G[delta_slot(last)]
+def carry_values(Q, F, base, delta_then, factor, r, v_s, phi, gamma):
+    """GU line 1 for a state with four actions (the mazes), anchored at base, whose SAPs see
+    delta_then now and take `factor` of each e_t phi_t; then s_{t+1}'s values after line 5
+    into Q for the next selection there (line 1's Local Updates carried on to the new Delta).
+    Returns r_t + gamma V(s_{t+1})."""
     b0, a0 = F[0, at(base, F_ANCHOR)], F[0, at(base, F_SLOPE)]
     b1, a1 = F[0, at(base + U(1), F_ANCHOR)], F[0, at(base + U(1), F_SLOPE)]
     b2, a2 = F[0, at(base + U(2), F_ANCHOR)], F[0, at(base + U(2), F_SLOPE)]
@@ -234,36 +272,44 @@ def carry_four(Q, F, I, G, C, s_next, r, v_s, phi, slot):
     q0, q1 = fma(a0, delta_then, b0), fma(a1, delta_then, b1)
     q2, q3 = fma(a2, delta_then, b2), fma(a3, delta_then, b3)
     v_next = max(max(q0, q1), max(q2, q3))  # V(s_{t+1})
-    # After line 5 a value is B + A (Delta_then + keep e_t phi_t), keep = 0 if s_{t+1} is of
-    # an earlier trial (its traces ended). Written as P + R V(s_{t+1}), the part known
-    # before V(s_{t+1}) computed first: one multiply-add between V and the next selection.
-    keep = np.float64(last == C[C_TRIAL])
-    gamma = G[G_GAMMA]
-    known = delta_then + keep * phi * (r - v_s)
-    per_value = keep * phi * gamma
+    # After line 5 a value is B + A (delta_then + factor e_t phi_t). Written as P + R V(s_{t+1}),
+    # the part known before V(s_{t+1}) computed first: one multiply-add between V and the next
+    # selection.
+    known = delta_then + factor * phi * (r - v_s)
+    per_value = factor * phi * gamma
     p0, p1 = fma(a0, known, b0), fma(a1, known, b1)
     p2, p3 = fma(a2, known, b2), fma(a3, known, b3)
     Q[base] = fma(a0 * per_value, v_next, p0)
     Q[base + U(1)] = fma(a1 * per_value, v_next, p1)
     Q[base + U(2)] = fma(a2 * per_value, v_next, p2)
     Q[base + U(3)] = fma(a3 * per_value, v_next, p3)
-    target = fma(gamma, v_next, r)  # r_t + gamma V(s_{t+1})
-    delta_now = step_error(G, target, v_s, phi, slot)
-    return target, delta_now
+    return fma(gamma, v_next, r)  # r_t + gamma V(s_{t+1})
 
 
 @njit(cache=True, inline="always")
-def carry_any(Q, F, I, G, C, s_next, r, v_s, phi, slot):
+def carry_four(Q, F, I, G, C, s_next, r, v_s, phi):
+    """GU lines 1-5 for a state with four actions: carry_values with s_{t+1}'s epoch's view.
+    Returns r_t + gamma V(s_{t+1}) and the new Delta."""
+    base = U(4) * s_next
+    slot = ring_at(I[0, epoch_at(C, s_next)])
+    factor = G[slot + U(1)]
+    delta_then = fma(factor, G[G_DELTA], G[slot])
+    target = carry_values(Q, F, base, delta_then, factor, r, v_s, phi, G[G_GAMMA])
+    return target, step_error(G, target, v_s, phi)
+
+
+@njit(cache=True, inline="always")
+def carry_any(Q, F, I, G, C, s_next, r, v_s, phi):
     """carry_four for any number of actions, through memory."""
     n_actions = U(C[C_ACTIONS])
     base = n_actions * s_next
-    last = I[0, int_at(base, I_TRIAL)]
-    delta_then = G[delta_slot(last)]
+    epoch = I[0, epoch_at(C, s_next)]
+    delta_then = delta_seen(G, epoch)
     for node in range(base, base + n_actions):
         Q[node] = local_update(F, U(node), delta_then)  # GU line 1 (LU lines 1-2)
     target = fma(G[G_GAMMA], value(Q, base, n_actions), r)  # r_t + gamma V(s_{t+1})
-    delta_now = step_error(G, target, v_s, phi, slot)
-    delta_next = delta_now if last == C[C_TRIAL] else delta_then  # s_{t+1}'s Delta now
+    delta_now = step_error(G, target, v_s, phi)
+    delta_next = delta_seen(G, epoch)  # s_{t+1}'s Delta now
     for node in range(base, base + n_actions):
         Q[node] = local_update(F, U(node), delta_next)
     return target, delta_now
@@ -275,40 +321,37 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     n_actions = U(C[C_ACTIONS])
     base = U(s) * n_actions
     current = base + U(a)
-    join_trial(F, I, G, C, U(s))
+    join_epoch(F, I, G, C, U(s))
     q_sa = Q[current]
     v_s = value(Q, base, n_actions)  # V(s_t)
     phi = G[G_PHI] * G[G_GAMMA_LAMBDA]  # GU line 4: phi_t = gamma lambda phi_{t-1}
     G[G_PHI] = phi
-    slot = delta_slot(C[C_TRIAL])
     if terminal:  # no bootstrap from the goal: V(s_{t+1}) counts as 0, nothing to update
         target = r
-        delta_now = step_error(G, target, v_s, phi, slot)
+        delta_now = step_error(G, target, v_s, phi)
         C[C_SYNCED] = -1
     else:
         if n_actions == U(4):
-            target, delta_now = carry_four(Q, F, I, G, C, U(s_next), r, v_s, phi, slot)
+            target, delta_now = carry_four(Q, F, I, G, C, U(s_next), r, v_s, phi)
         else:
-            target, delta_now = carry_any(Q, F, I, G, C, U(s_next), r, v_s, phi, slot)
+            target, delta_now = carry_any(Q, F, I, G, C, U(s_next), r, v_s, phi)
         C[C_SYNCED] = s_next
     e_prime = target - q_sa  # GU line 2: e'_t = r_t + gamma V(s_{t+1}) - Q(s_t, a_t)
     q_line6 = local_update(F, current, delta_now)  # GU line 6: Local Update(s_t, a_t)
-    visits = I[0, int_at(current, I_VISITS)] + 1
-    I[0, int_at(current, I_VISITS)] = visits
+    visits = I[0, current] + 1
+    I[0, current] = visits
     alpha = rate(G, U(visits))
     q_new = fma(alpha, e_prime, q_line6)  # GU line 7: Q(s_t, a_t) += alpha_k e'_t
     Q[current] = q_new  # s_t may be s_{t+1}, selected from next
     # lines 6 and 7, and line 1 with its carried-on Local Updates
     C[C_UPDATES] += 2 if terminal else 2 + 2 * C[C_ACTIONS]
     if C[C_REPLACING]:
-        trace = replace_traces(F, C, U(s), current, delta_now, phi)
-    else:
-        trace = F[0, at(current, F_TRACE)] + 1.0 / phi  # GU line 8: l'(s_t, a_t) += 1/phi_t
-    F[0, at(current, F_TRACE)] = trace
-    anchor(F, current, q_new, alpha * trace, delta_now)  # the new alpha_k l', and LU line 2
-    join_history(H, C, current)
+        slope = alpha * replace_traces(F, C, U(s), current, delta_now, phi)
+    else:  # GU line 8: l'(s_t, a_t) += 1/phi_t, as A = alpha_k l' with alpha_{k-1} l' stored
+        slope = fma(rate_ratio(G, U(visits), alpha), F[0, at(current, F_SLOPE)], alpha / phi)
+    anchor(F, current, q_new, slope, delta_now)  # the new alpha_k l', and LU line 2
     if phi < G[G_THRESHOLD]:  # addendum: phi_t < epsilon_m (trap 1: not 1e-16)
-        rescale(Q, F, I, H, G, C)
+        close_epoch(F, I, G, C, phi)  # every trace times phi_t, Delta <- 0, phi <- 1
     if terminal:
         end_trial(Q, F, I, H, G, C)
 
@@ -326,71 +369,45 @@ def replace_traces(F, C, s, current, delta_now, phi):
 
 
 @njit(cache=True, inline="always")
-def join_history(H, C, node):
-    """Addendum: (s_t, a_t) joins H unless it is in it, by its own record (trap 4): its
-    position plus the trial's origin, so a record below the origin is not a member (it left
-    H, or its trial ended). Written without a branch: the member slot past the end is always
-    written (hence the spare slot)."""
-    length = C[C_H_LENGTH]
-    origin = C[C_H_ORIGIN]
-    position = H[H_POSITION, node]
-    joins = position < origin
-    H[H_LIST, U(length)] = node
-    H[H_POSITION, node] = origin + length if joins else position
-    C[C_H_LENGTH] = length + np.int64(joins)
+def close_epoch(F, I, G, C, factor):
+    """The epoch ends: every live epoch e collects its Delta (c_e += g_e Delta) and its
+    traces take `factor` (g_e *= factor: phi_t at a rescale, 0 at a trial end); an epoch
+    whose traces are all negligible is dead. Then Delta <- 0, phi <- 1 (the addendum), in a
+    new epoch."""
+    delta, negligible = G[G_DELTA], G[G_FLOOR]
+    now, live = C[C_EPOCH], C[C_LIVE]
+    for epoch in range(live, now + 1):
+        slot = ring_at(epoch)
+        scaled = G[slot + U(1)] * factor
+        G[slot] = fma(G[slot + U(1)], delta, G[slot])
+        G[slot + U(1)] = scaled if scaled > negligible else 0.0
+    while live <= now and G[ring_at(live) + U(1)] == 0.0:  # the oldest are the smallest
+        live += 1
+    now += 1
+    C[C_LIVE], C[C_EPOCH] = live, now
+    slot = ring_at(now)
+    G[slot], G[slot + U(1)] = 0.0, 1.0
+    G[G_DELTA] = 0.0  # Delta <- 0
+    G[G_PHI] = 1.0  # phi <- 1
+    if now % (EPOCH_RING - 1) == 0:  # then no state is of an epoch whose slot the next
+        settle_epochs(F, I, G, C)  # EPOCH_RING - 1 epochs reuse
 
 
 @njit(cache=True)
-def rescale(Q, F, I, H, G, C):
-    """The machine-precision addendum: fold phi into every live l', restart Delta and phi.
-
-    The products phi l' (the true traces) are unchanged; traces at most trace_floor leave H.
-    Every member of H is of this trial (end_trial empties it). Without branches, and
-    compacting H in the same pass.
-    """
-    phi, floor = G[G_PHI], G[G_FLOOR]
-    slot = delta_slot(C[C_TRIAL])
-    delta_now = G[slot]
-    length = C[C_H_LENGTH]
-    origin = C[C_H_ORIGIN]
-    kept = 0
-    for i in range(U(length)):
-        node = U(H[H_LIST, i])
-        q_value = local_update(F, node, delta_now)  # Local Update (LU lines 1-2)
-        scaled_trace = F[0, at(node, F_TRACE)] * phi  # l'(s, a) <- l'(s, a) phi
-        live = scaled_trace > floor  # a negligible trace leaves H
-        F[0, at(node, F_TRACE)] = scaled_trace if live else 0.0
-        F[0, at(node, F_SLOPE)] = F[0, at(node, F_SLOPE)] * phi if live else 0.0
-        F[0, at(node, F_ANCHOR)] = q_value  # delta(s, a) <- Delta <- 0: B = Q
-        H[H_LIST, U(kept)] = node
-        H[H_POSITION, node] = origin + kept if live else -1
-        kept += np.int64(live)
-    C[C_H_LENGTH] = kept
-    C[C_UPDATES] += length
-    G[slot] = 0.0  # Delta <- 0
-    G[G_PHI] = 1.0  # phi <- 1
+def settle_epochs(F, I, G, C):
+    """Every state joins the current epoch (join_epoch), so no SAP refers to an earlier
+    epoch's ring slot any more: once every EPOCH_RING - 1 epochs."""
+    for s in range(U(I.shape[1]) - U(C[C_EPOCHS])):
+        join_epoch(F, I, G, C, U(s))
 
 
 @njit(cache=True)
 def end_trial(Q, F, I, H, G, C):
-    """Multi-trial: phi <- 1, N <- N + 1, Delta_N <- 0; traces reset lazily (join_trial) and
-    H emptied, so O(1), except once every TRIAL_RING - 1 trials (settle_ended_trials)."""
-    if C[C_TRIAL] % (TRIAL_RING - 1) == 0:  # then no state is of a trial whose ring slot
-        settle_ended_trials(F, I, G, C)  # the next TRIAL_RING - 1 trials reuse
-    C[C_H_ORIGIN] += H.shape[1]  # every position recorded so far is below it: H is empty
-    C[C_H_LENGTH] = 0
-    C[C_TRIAL] += 1
-    G[delta_slot(C[C_TRIAL])] = 0.0
-    G[G_PHI] = 1.0
+    """Multi-trial: phi <- 1, N <- N + 1, Delta_N <- 0, every trace reset: an epoch ends with
+    factor 0, and states join the new one when next updated (join_epoch), so O(1): the live
+    epochs are a handful, fewer than log(1e-280) / log(rescale_threshold)."""
+    close_epoch(F, I, G, C, 0.0)
     C[C_SYNCED] = -1
-
-
-@njit(cache=True)
-def settle_ended_trials(F, I, G, C):
-    """Every state last seen in an earlier trial takes its final values (join_trial), so no
-    SAP refers to an earlier trial's Delta any more: once every TRIAL_RING - 1 trials."""
-    for s in range(U(I.shape[1]) // (U(I_WIDTH) * U(C[C_ACTIONS]))):
-        join_trial(F, I, G, C, U(s))
 
 
 @njit(cache=True)
