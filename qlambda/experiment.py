@@ -15,7 +15,8 @@ import numpy as np
 from . import learners, loop, rng, validate
 from .maze import Maze
 
-RESULTS_VERSION = 1  # bump when a result's meaning changes: the table refuses to mix versions
+RESULTS_VERSION = 2  # bump when a result's meaning changes: the table refuses to mix versions
+# (2: Fast Q(lambda)'s lazy rescale, its own rule for dropping traces and its update count)
 
 
 @dataclass(frozen=True, eq=False)

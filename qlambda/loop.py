@@ -2,7 +2,8 @@
 whole-run loop and a replay of recorded experience.
 
 Every learner has the same six state arrays (learners/common.py), so one kernel holds all
-four, chosen by ``kind`` (a branch that is perfectly predicted). Everything in the step is
+five kinds (Fast Q(lambda)'s two rescales are two), chosen by ``kind`` (a branch that is
+perfectly predicted). Everything in the step is
 inlined (``inline="always"``: a call that is not inlined costs more than a whole Q-learning
 step) and the kernels run without reference counting (``_nrt=False``: they allocate
 nothing), each compiled once and cached on disk.

@@ -1,6 +1,8 @@
 """Exactness: with a constant learning rate and no cutoff, PW and Fast Q(lambda) are the dense
 textbook Q(lambda), on random MDPs and maze walks, for both trace kinds, across trial ends."""
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -8,7 +10,7 @@ from hypothesis import strategies as st
 
 import qlambda
 from qlambda.experiment import random_walk
-from qlambda.learners.fast import EPOCH_RING
+from qlambda.learners.fast import EPOCH_RING, MAX_LIVE_EPOCHS
 from qlambda.learners.fast_sweep import TRIAL_RING
 from tests.mdp import random_mdp_experience, relative_error, replay
 
@@ -118,6 +120,17 @@ def test_values_are_exact_while_updates_are_pending():
         probe = (s2 + 1) % 6
         np.testing.assert_allclose(fast.values(probe), dense.values(probe), rtol=0,
                                    atol=1e-9, err_msg="values(s) must apply pending updates")
+
+
+def test_fast_stays_exact_with_more_live_epochs_than_it_keeps():
+    """A rescale at every step (threshold 0.9 > gamma lambda) and no trace floor: every trace
+    stays live for ~1,000 epochs, more than MAX_LIVE_EPOCHS, so the states are settled."""
+    stream = random_mdp_experience(n_states=6, n_actions=3, steps=3000, seed=9, p_terminal=0.0)
+    params = dict(gamma=0.9, lam=0.6, alpha0=0.2, **NO_CUTOFF)
+    assert 0.9 * 0.6 < 0.9 and math.log(1e-280) / math.log(0.9) > MAX_LIVE_EPOCHS
+    dense = replay("naive", 6, 3, stream, **params)
+    err = relative_error(replay("fast", 6, 3, stream, rescale_threshold=0.9, **params), dense)
+    assert err <= TOLERANCE, f"Fast Q(lambda) with ~1,000 live epochs differs by {err:.2e}"
 
 
 @pytest.mark.parametrize("rescale, ring", [("lazy", EPOCH_RING), ("sweep", TRIAL_RING)])

@@ -13,7 +13,8 @@ costs reference counting of every array on every step):
     G      float64 (k_g,)         global floats (gamma, ...)
     C      int64   (k_c,)         global ints; C[0] = n_actions, C[1] = updates performed
 
-Fast Q(lambda) gives F, I and H shapes of its own, same dimensions and types (learners/fast.py).
+Fast Q(lambda) gives F, I and H shapes of its own, the same dimensions (learners/fast.py; its
+I is int32).
 H is doubly linked, so insert and delete are O(1) and no SAP is listed twice.
 """
 

@@ -65,6 +65,8 @@ from .common import C_ACTIONS, C_UPDATES, learning_rate
 KIND = 2  # this learner's branch in qlambda.loop's kernels
 
 EPOCH_RING = 1 << 16  # slots; a state's epoch is settled before its slot is reused
+MAX_LIVE_EPOCHS = 128  # more, and every state is settled: closing an epoch stays O(128) (the
+# default keeps ~4 live; trace_floor = 0 ~log(1e-280) / log(rescale_threshold), 47 at 1e-6)
 RATE_TABLE = 1 << 15  # alpha_k for k < RATE_TABLE is looked up: k**beta costs more than a step
 # (a 5M-step maze run visits the SAPs of its path once a trial, up to ~16,000 times)
 DEFAULT_RESCALE_THRESHOLD = 1e-6
@@ -210,8 +212,8 @@ def join_epoch(F, I, G, C, s):
     this epoch."""
     n_actions = U(C[C_ACTIONS])
     base = U(s) * n_actions
-    now = C[C_EPOCH]
-    then = I[0, epoch_at(C, s)]
+    now = np.int32(C[C_EPOCH])  # as I stores it: wrapped past 2**31 (settle_epochs keeps
+    then = I[0, epoch_at(C, s)]  # every stamp within EPOCH_RING epochs of now)
     if then == now:
         return
     slot = ring_at(then)
@@ -384,13 +386,15 @@ def close_epoch(F, I, G, C, factor):
     while live <= now and G[ring_at(live) + U(1)] == 0.0:  # the oldest are the smallest
         live += 1
     now += 1
-    C[C_LIVE], C[C_EPOCH] = live, now
+    C[C_EPOCH] = now
     slot = ring_at(now)
     G[slot], G[slot + U(1)] = 0.0, 1.0
     G[G_DELTA] = 0.0  # Delta <- 0
     G[G_PHI] = 1.0  # phi <- 1
-    if now % (EPOCH_RING - 1) == 0:  # then no state is of an epoch whose slot the next
-        settle_epochs(F, I, G, C)  # EPOCH_RING - 1 epochs reuse
+    if now % (EPOCH_RING - 1) == 0 or now - live > MAX_LIVE_EPOCHS:  # then no state is of
+        settle_epochs(F, I, G, C)  # an epoch whose slot the next EPOCH_RING - 1 epochs reuse,
+        live = now  # and no epoch before this one is referred to any more
+    C[C_LIVE] = live
 
 
 @njit(cache=True)
@@ -404,8 +408,9 @@ def settle_epochs(F, I, G, C):
 @njit(cache=True)
 def end_trial(Q, F, I, H, G, C):
     """Multi-trial: phi <- 1, N <- N + 1, Delta_N <- 0, every trace reset: an epoch ends with
-    factor 0, and states join the new one when next updated (join_epoch), so O(1): the live
-    epochs are a handful, fewer than log(1e-280) / log(rescale_threshold)."""
+    factor 0, and states join the new one when next updated (join_epoch), so O(1): O(the live
+    epochs), about log(trace_floor rescale_threshold gamma lambda (1 - gamma lambda)) /
+    log(rescale_threshold), 4 by default, and at most MAX_LIVE_EPOCHS."""
     close_epoch(F, I, G, C, 0.0)
     C[C_SYNCED] = -1
 

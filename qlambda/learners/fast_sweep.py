@@ -35,9 +35,9 @@ overwritten Delta.
 Layout and order, chosen for speed (README, Speed); none changes a result beyond rounding:
 - B and A, not Q and delta: reading a SAP is two loads and a multiply-add, and GU line 1
   stores nothing (with Q and delta it stored four fields of each action of s_{t+1});
-- a SAP's B and A sit together (fast's layout; its l' in a block of F after them; I: k and
-  the trial), so a state's actions are one run of memory; all actions of a state share one
-  trial (join_trial);
+- a SAP's B and A sit together (fast's layout), so a state's actions are one run of memory
+  (its l' are another, in a block of F after them; I holds k and the trial side by side);
+  all actions of a state share one trial (join_trial);
 - s_{t+1}'s values after line 5 are written as P + R V(s_{t+1}) (carry_four): one
   multiply-add between V(s_{t+1}) and the next action selection, which reads them;
 - multiply-adds rounded once (fma), so a Local Update is one instruction;
@@ -184,7 +184,7 @@ def prepare(Q, F, I, H, G, C, s):
 
 @njit(cache=True, inline="always")
 def step_error(G, target, v_s, phi, slot):
-    """GU lines 3 and 5, given the target r_t + gamma V(s_{t+1}): e_t phi_t and the new Delta."""
+    """GU lines 3 and 5, given the target r_t + gamma V(s_{t+1}): the new Delta."""
     e_phi = (target - v_s) * phi  # GU line 3: e_t = r + gamma V(s_{t+1}) - V(s_t), times phi_t
     delta_now = G[slot] + e_phi
     G[slot] = delta_now  # GU line 5: Delta += e_t phi_t
