@@ -1,6 +1,6 @@
 """Speed of the learners on the paper's 100x100 maze, in one process, as ratios.
 
-    python -m jobs.bench [--steps 2000000] [--repeat 3] [--json out.json]
+    python -m jobs.bench [--steps 2000000] [--repeat 3] [--json out.json] [--baseline REV]
 
 Every kernel is compiled and warmed up first; each system then runs ``--steps`` steps of
 the paper's loop ``--repeat`` times, the repeats taken in turn (every system once, then
@@ -15,6 +15,10 @@ across lambda <= 1.25; PW at lambda = 0.95 >= 3x Fast, growing with lambda.
 Each learner is also timed on its updates alone: one fixed random walk through the maze,
 replayed into it (no action selection, no environment), the same block by block. That
 column says how much of a system's time is its own work (README, Speed).
+
+With ``--baseline REV`` the core of git revision REV (jobs/baseline.py) runs every system
+too, in the same rounds, each of its runs beside the current code's: the baseline column
+and the ratio current / baseline say whether a change of the kernels made them slower.
 """
 
 import argparse
@@ -26,9 +30,10 @@ import numpy as np
 from numba import njit
 
 import qlambda
+from jobs import baseline as jobs_baseline
 from jobs.paper import load_table
 from qlambda import loop, rng
-from qlambda.experiment import Schedule, random_walk, run_learner
+from qlambda.experiment import random_walk
 
 LAMBDAS = (0.5, 0.7, 0.9, 0.95, 0.99)
 PAPER_BETA = {row.lam: row.beta for row in load_table().values() if row.algorithm == "fast"}
@@ -73,16 +78,17 @@ def time_plain(maze, steps):
     return np.array(blocks)
 
 
-def bench_learner(maze, name, lam, beta):
-    return qlambda.make_learner(name, maze.n_states, maze.n_actions, gamma=0.99, lam=lam,
-                                beta=beta, cutoff=0.01, pw_rate="own")
+def bench_learner(maze, name, lam, beta, core=qlambda):
+    return core.make_learner(name, maze.n_states, maze.n_actions, gamma=0.99, lam=lam,
+                             beta=beta, cutoff=0.01, pw_rate="own")
 
 
-def time_system(maze, name, lam, beta, steps):
-    """CPU seconds of each block of one run, and the run's updates per step."""
-    result = run_learner(bench_learner(maze, name, lam, beta), maze,
-                         Schedule(steps=steps, seed=0, monitor_every=BLOCK,
-                                  final_window=min(BLOCK, steps)))
+def time_system(maze, name, lam, beta, steps, core=qlambda):
+    """CPU seconds of each block of one run, and the run's updates per step; `core` is
+    this qlambda or a baseline's (jobs/baseline.py), on its own maze object."""
+    result = core.run_learner(bench_learner(maze, name, lam, beta, core), maze,
+                              core.Schedule(steps=steps, seed=0, monitor_every=BLOCK,
+                                            final_window=min(BLOCK, steps)))
     return result.cpu_curve, result.updates_per_step
 
 
@@ -93,7 +99,7 @@ def time_updates(maze, name, lam, beta, walk):
     for begin in range(0, walk[0].shape[0], BLOCK):
         part = tuple(column[begin:begin + BLOCK] for column in walk)
         cpu0 = time.thread_time()
-        loop.replay(learner.kernel.KIND, learner.state, *part)
+        learner.replay(*part)
         blocks.append(time.thread_time() - cpu0)
     return np.array(blocks)
 
@@ -111,9 +117,13 @@ def systems():
     yield "naive Q(0.9)", "naive", 0.9, 0.2
 
 
-def measure(steps, repeat, naive_steps):
+def measure(steps, repeat, naive_steps, baseline=None):
     maze = qlambda.generate_maze(0)
     qlambda.warm_up()
+    if baseline is not None:
+        baseline.warm_up()
+        baseline_maze = baseline.generate_maze(0)
+        before = {label: [] for label, *_ in systems()}
     walk = random_walk(maze, steps, seed=0)
     for _, name, lam, beta in systems():  # compile the replay kernels before any timing
         time_updates(maze, name, lam, beta, tuple(column[:10] for column in walk))
@@ -123,6 +133,8 @@ def measure(steps, repeat, naive_steps):
         for label, name, lam, beta in systems():
             n = naive_steps if name == "naive" else steps
             runs[label].append(time_system(maze, name, lam, beta, n))
+            if baseline is not None:
+                before[label].append(time_system(baseline_maze, name, lam, beta, n, baseline))
             part = tuple(column[:n] for column in walk)
             alone.setdefault(label, []).append(time_updates(maze, name, lam, beta, part))
     rows = {"plain compiled loop": dict(ns_per_step=ns_per_step(plain, steps),
@@ -133,6 +145,8 @@ def measure(steps, repeat, naive_steps):
         rows[label] = dict(ns_per_step=ns_per_step([r[0] for r in runs[label]], n),
                            alone_ns_per_step=ns_per_step(alone[label], n),
                            updates_per_step=runs[label][0][1], steps=n)
+        if baseline is not None:
+            rows[label]["baseline_ns_per_step"] = ns_per_step([r[0] for r in before[label]], n)
     return rows
 
 
@@ -164,13 +178,18 @@ def verdicts(rows):
 
 def print_report(rows, checks, out=sys.stdout):
     q = rows["Q-learning"]["ns_per_step"]
+    compared = any("baseline_ns_per_step" in row for row in rows.values())
+    extra = f" {'baseline':>9} {'/ baseline':>10}" if compared else ""
     print(f"{'system':22} {'ns/step':>9} {'x Q-learning':>13} {'updates alone':>14} "
-          f"{'updates/step':>13} {'steps':>10}", file=out)
+          f"{'updates/step':>13} {'steps':>10}{extra}", file=out)
     for label, row in rows.items():
         alone = row["alone_ns_per_step"]
         alone = f"{alone:14.1f}" if alone is not None else f"{'-':>14}"
+        before = row.get("baseline_ns_per_step")
+        versus = (f" {before:9.1f} {row['ns_per_step'] / before:10.2f}" if before
+                  else (f" {'-':>9} {'-':>10}" if compared else ""))
         print(f"{label:22} {row['ns_per_step']:9.1f} {row['ns_per_step'] / q:13.2f} {alone} "
-              f"{row['updates_per_step']:13.2f} {row['steps']:10d}", file=out)
+              f"{row['updates_per_step']:13.2f} {row['steps']:10d}{versus}", file=out)
     print(file=out)
     for name, check in checks.items():
         verdict = "" if check["ok"] == "report" else ("PASS" if check["ok"] else "FAIL")
@@ -186,10 +205,16 @@ def main(argv=None):
     parser.add_argument("--naive-steps", type=int, default=20_000,
                         help="steps for the dense O(|S||A|) reference (it is ~10^4x slower)")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    parser.add_argument("--baseline", metavar="REV",
+                        help="also time the core of this git revision, interleaved")
     args = parser.parse_args(argv)
     if args.steps < 1_000_000:
         parser.error("--steps must be >= 1000000 (the issue's minimum)")
-    rows = measure(args.steps, max(1, args.repeat), args.naive_steps)
+    try:
+        baseline = jobs_baseline.load(args.baseline) if args.baseline else None
+    except jobs_baseline.BaselineError as error:
+        parser.error(f"--baseline {args.baseline}: {error}")
+    rows = measure(args.steps, max(1, args.repeat), args.naive_steps, baseline)
     checks = verdicts(rows)
     print_report(rows, checks)
     if args.json:

@@ -19,6 +19,7 @@ from matplotlib.ticker import EngFormatter
 from jobs.claims import OPTIMUM_SHARE
 from jobs.figure2 import EPSILON, GAMMA, N_ACTIONS, Counts, fast_average, pw_plateau
 from jobs.stats import MeanCurve, Row
+from qlambda.learners import REGISTRY
 
 # The systems the paper drew in Figure 4 (NOTES.md §3).
 PAPER_FIG4A = ("Q-learning", "Fast Q(0.5)", "Fast Q(0.7)", "Fast Q(0.95)")
@@ -26,7 +27,6 @@ PAPER_FIG4B = ("Q-learning", "Fast Q(0.7)", "Fast Q(0.9)", "Fast Q(0.99)",
                "PW Q(0.7)", "PW Q(0.9)", "PW Q(0.99)")
 MAX_LINES = 7  # more rows than this: draw the paper's choice of systems instead of all
 DPI = 110
-ALGORITHM_COLORMAP = {"fast": "Blues", "pw": "Oranges", "naive": "Greens"}
 FIGURE2_SETTING = f"|A| = {N_ACTIONS}, ε = {EPSILON:g}, γ = {GAMMA:g}".replace("e-0", "e-")
 
 # What each figure shows, for the report's captions
@@ -65,7 +65,7 @@ def palette(rows: Sequence[Row]) -> dict[str, tuple]:
         if algorithm == "q":
             colors.update({r.system: (0.0, 0.0, 0.0, 1.0) for r in group})
             continue
-        cmap = colormaps[ALGORITHM_COLORMAP.get(algorithm, "Purples")]
+        cmap = colormaps[REGISTRY[algorithm].colormap if algorithm in REGISTRY else "Purples"]
         for i, row in enumerate(group):
             shade = 0.75 if len(group) == 1 else 0.45 + 0.5 * i / (len(group) - 1)
             colors[row.system] = cmap(shade)
@@ -130,8 +130,8 @@ def figure_2(counts: Sequence[Counts]) -> bytes:
     for ax, lam in zip(axes, lambdas, strict=True):
         for c in (c for c in counts if c.lam == lam):
             steps = np.arange(1, c.per_step.size + 1)
-            style = {"pw": ("tab:orange", "PW"), "fast": ("tab:blue", "Fast Q(λ)")}
-            tint, name = style.get(c.algorithm, ("tab:green", c.algorithm))
+            known = REGISTRY.get(c.algorithm)
+            tint, name = (known.color, known.legend) if known else ("tab:green", c.algorithm)
             ax.plot(steps, c.per_step, color=tint, lw=1,
                     label=f"{name}: mean {c.mean:.1f} updates/step")
         ax.axhline(pw_plateau(lam) + 1, color="tab:orange", ls=":", lw=1,
@@ -159,16 +159,16 @@ def figure_2_of_this_code() -> bytes:
 
 
 def _by_lambda_panel(ax, rows: Sequence[Row], metric: str, ylabel: str):
-    line_colors = {"fast": "tab:blue", "pw": "tab:orange", "naive": "tab:green"}
-    for algorithm, marker in (("fast", "o"), ("pw", "s"), ("naive", "^")):
+    for algorithm, entry in REGISTRY.items():
+        if algorithm == "q":  # a line across, below
+            continue
         group = sorted((r for r in rows if r.algorithm == algorithm), key=lambda r: r.lam)
         if not group:
             continue
         stats = [getattr(r, metric) for r in group]
         ax.errorbar([r.lam for r in group], [s.mean for s in stats],
                     yerr=[0.0 if np.isnan(s.std) else s.std for s in stats],
-                    marker=marker, capsize=3, color=line_colors[algorithm],
-                    label={"fast": "Fast Q(λ)", "pw": "PW Q(λ)"}.get(algorithm, algorithm))
+                    marker=entry.marker, capsize=3, color=entry.color, label=entry.legend)
     q = next((r for r in rows if r.algorithm == "q"), None)
     if q is not None:
         ax.axhline(getattr(q, metric).mean, color="black", lw=1, label="Q-learning")

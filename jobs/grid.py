@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import inspect
 import json
 import math
 from collections.abc import Iterable, Mapping
@@ -26,11 +25,12 @@ from typing import Any
 import qlambda
 from jobs.errors import UserError
 from jobs.schema import system_name
+from qlambda import learners
 
 KEY_LENGTH = 16  # hex digits of sha256: 64 bits, no collision in any sweep we will ever run
-TRACES = ("accumulating", "replacing")
+TRACES = learners.TRACES
 PAIRINGS = ("zip", "product")
-PW_RATES = ("current", "own")
+PW_RATES = learners.OPTIONS["pw_rate"].check.choices
 TRACKING_SCHEMES = ("http", "https", "sqlite", "postgresql", "mysql", "mssql", "databricks")
 
 
@@ -289,9 +289,10 @@ def _cell(value: Any, name: str, size: int) -> tuple[int, int] | None:
     return (_int(value[0], f"{name}[0]", 1, size - 2), _int(value[1], f"{name}[1]", 1, size - 2))
 
 
-def _core_default(param: str) -> Any:
-    """A default of qlambda.run_one, so `null` in the config records the real value."""
-    return inspect.signature(qlambda.run_one).parameters[param].default
+def _core_default(option: str) -> Any:
+    """A learner option's default in the registry, so `null` in the config records the real
+    value."""
+    return learners.OPTIONS[option].default
 
 
 # --- the sections ------------------------------------------------------------------------
@@ -425,14 +426,12 @@ def _run(sec: _Section) -> dict[str, Any]:
 
 def _core_accepts(systems: list[dict], run: dict, seed: int) -> None:
     """Ask the core's own validators too, so nothing it would reject reaches a worker."""
-    from qlambda import learners
-
     gamma = run["gamma"]
     for system in {tuple(sorted(s.items())) for s in systems}:
         opts = dict(system)
         name = opts.pop("algorithm")
         try:
-            learners.learner_options(name, gamma=gamma, **opts)
+            learners.options_of(name, gamma=gamma, **opts)
         except ValueError as exc:
             raise UserError(f"systems ({system_name(name, opts['lam'])}): {exc}") from exc
     try:

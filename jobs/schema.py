@@ -5,6 +5,8 @@ Change a name here and both sides follow; change what a number *means* and bump
 ``qlambda.RESULTS_VERSION`` so old and new runs are never averaged together.
 """
 
+from qlambda.learners import REGISTRY
+
 DEFAULT_EXPERIMENT = "qlambda"
 DEFAULT_STORE_DIR = "qlambda-runs"  # local default: <dir>/mlflow.db and <dir>/artifacts
 
@@ -52,9 +54,7 @@ CURVES = (C_REWARD, C_CUMULATIVE, C_CPU)
 
 
 def system_name(algorithm: str, lam: float) -> str:
-    """The paper's name of a system: Q-learning, Fast Q(0.95), PW Q(0.95); an algorithm this
-    code does not know keeps its own name."""
-    if algorithm == "q" or (algorithm == "fast" and lam == 0):
-        return "Q-learning"
-    prefix = {"fast": "Fast", "pw": "PW", "naive": "Naive"}.get(algorithm)
-    return f"{prefix} Q({lam:g})" if prefix else algorithm
+    """The paper's name of a system: Q-learning, Fast Q(0.95), PW Q(0.95) (the learner
+    registry's display names); an algorithm this code does not know keeps its own name."""
+    entry = REGISTRY.get(algorithm)
+    return entry.system(lam) if entry else algorithm

@@ -17,8 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from jobs import schema
+from qlambda.learners import REGISTRY
 
-ALGORITHM_ORDER = {"q": 0, "fast": 1, "pw": 2, "naive": 3}
+ALGORITHM_ORDER = {name: entry.order for name, entry in REGISTRY.items()}
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 linearly over the run, -1 per step, a goal reward and a reset to the start at the goal,
 reward monitored every 10,000 steps.
 
-One compiled loop (qlambda/loop.py) serves every learner.
+Each learner's compiled loop (qlambda/loop.py) runs the blocks.
 The run is cut into blocks at every monitoring point (and at the start of the final window),
 so the CPU time of each block is measured around a compiled call: JIT time is never in it.
 """
@@ -13,6 +13,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from . import learners, loop, rng, validate
+from .jit import compiling
 from .maze import Maze
 
 RESULTS_VERSION = 2  # bump when a result's meaning changes: the table refuses to mix versions
@@ -92,26 +93,23 @@ class Schedule:
 
 
 def run_one(maze: Maze, algorithm: str, lam: float = 0.0, beta: float = 0.0,
-            steps: int = 5_000_000, seed: int = 0, *, gamma: float = 0.99, alpha0: float = 1.0,
-            trace: str = "accumulating", cutoff: float = learners.DEFAULT_CUTOFF,
-            rescale_threshold: float = learners.fast.DEFAULT_RESCALE_THRESHOLD,
-            trace_floor: float | None = None, pw_rate: str = "current", rescale: str = "lazy",
-            goal_reward: float = 1000.0,
-            step_reward: float = -1.0, monitor_every: int = 10_000, final_window: int = 10_000,
-            p_max_start: float = 0.5, p_max_end: float = 1.0,
-            reset_at_goal: bool = True) -> RunResult:
+            steps: int = 5_000_000, seed: int = 0, *, gamma: float = 0.99,
+            goal_reward: float = 1000.0, step_reward: float = -1.0,
+            monitor_every: int = 10_000, final_window: int = 10_000,
+            p_max_start: float = 0.5, p_max_end: float = 1.0, reset_at_goal: bool = True,
+            **options) -> RunResult:
     """Run the paper's experiment with one learner on one maze; same inputs, same bits.
 
-    reset_at_goal=True (the default) ends a trial at G: the goal transition does not
-    bootstrap and all traces are reset. False makes the run one endless trial: the move into
-    G is an ordinary transition to S, bootstrapping from V(S), traces kept.
+    ``options`` are the learner's (make_learner: alpha0, trace, and each learner's own, such
+    as cutoff or rescale_threshold). reset_at_goal=True (the default) ends a trial at G: the
+    goal transition does not bootstrap and all traces are reset. False makes the run one
+    endless trial: the move into G is an ordinary transition to S, bootstrapping from V(S),
+    traces kept.
     """
     if not isinstance(maze, Maze):
         raise ValueError(f"maze must be a qlambda Maze, got {type(maze).__name__}")
-    learner = learners.make_learner(
-        algorithm, maze.n_states, maze.n_actions, gamma=gamma, lam=lam, beta=beta,
-        alpha0=alpha0, trace=trace, cutoff=cutoff, rescale_threshold=rescale_threshold,
-        trace_floor=trace_floor, pw_rate=pw_rate, rescale=rescale)
+    learner = learners.make_learner(algorithm, maze.n_states, maze.n_actions, gamma=gamma,
+                                    lam=lam, beta=beta, **options)
     schedule = Schedule(steps, seed, goal_reward, step_reward, monitor_every, final_window,
                         p_max_start, p_max_end, bool(reset_at_goal))
     return run_learner(learner, maze, schedule)
@@ -119,9 +117,9 @@ def run_one(maze: Maze, algorithm: str, lam: float = 0.0, beta: float = 0.0,
 
 def run_learner(learner: learners.Learner, maze: Maze, schedule: Schedule) -> RunResult:
     """The whole-run loop: compiled blocks, timed one by one with the thread's CPU clock
-    (a Ray actor's other threads must not count)."""
-    kernel = learner.kernel
-    warm_up()
+    (a Ray actor's other threads must not count). A first call of no steps compiles the
+    kernel (or loads it from the disk cache) before any block is timed."""
+    run_block = learner.kernels.run_block
     state_rng = rng.make_rng(schedule.seed)
     n_blocks = -(-schedule.steps // schedule.monitor_every)
     curve = np.zeros(n_blocks)
@@ -129,12 +127,14 @@ def run_learner(learner: learners.Learner, maze: Maze, schedule: Schedule) -> Ru
     final = total = 0.0
     goals = 0
     s = maze.start_state
+    args = (maze.next_state, maze.start_state, maze.goal_state, state_rng)
+    loop_settings = (schedule.steps, schedule.p_max_start, schedule.p_max_end,
+                     schedule.step_reward, schedule.goal_reward, schedule.episodic)
+    with compiling(learner.kernel.__name__.rsplit(".", 1)[-1]):
+        run_block(learner.state, *args, 0, 0, *loop_settings, s)
     for begin, length in schedule.chunks():
         cpu0 = time.thread_time()
-        reward, reached, s = loop.run_block(
-            kernel.KIND, learner.state, maze.next_state, maze.start_state,
-            maze.goal_state, state_rng, begin, length, schedule.steps, schedule.p_max_start,
-            schedule.p_max_end, schedule.step_reward, schedule.goal_reward, schedule.episodic, s)
+        reward, reached, s = run_block(learner.state, *args, begin, length, *loop_settings, s)
         block = begin // schedule.monitor_every
         cpu_curve[block] += time.thread_time() - cpu0
         curve[block] += reward
@@ -154,26 +154,3 @@ def random_walk(maze: Maze, steps: int, seed: int, goal_reward: float = 1000.0) 
     actions = np.random.default_rng(seed).integers(maze.n_actions, size=steps)
     return loop.walk(maze.next_state, maze.start_state, maze.goal_state, actions, -1.0,
                      float(goal_reward))
-
-
-_warm = False
-
-
-def warm_up() -> None:
-    """Compile (or load from numba's on-disk cache) the kernels once in this process, on a
-    throwaway 4x4 maze, so that no run's CPU time includes compilation."""
-    global _warm
-    if _warm:
-        return
-    from .maze import generate_maze
-
-    tiny = generate_maze(0, size=4, blocked=0.0)
-    kinds = [(name, "lazy") for name in learners.KINDS] + [("fast", "sweep")]
-    for name, rescale in kinds:
-        warm = learners.make_learner(name, tiny.n_states, tiny.n_actions, gamma=0.9, lam=0.5,
-                                     rescale=rescale)
-        loop.run_block(warm.kernel.KIND, warm.state, tiny.next_state, tiny.start_state,
-                       tiny.goal_state, rng.make_rng(0), 0, 100, 100, 0.5, 1.0, -1.0, 10.0,
-                       True, tiny.start_state)
-        warm.q_table()
-    _warm = True

@@ -1,28 +1,30 @@
 """The compiled loops shared by every learner: max-random action selection, the paper's
-whole-run loop and a replay of recorded experience.
+whole-run loop, a replay of recorded experience and one step of the step API.
 
-Every learner has the same six state arrays (learners/common.py), so one kernel holds all
-five kinds (Fast Q(lambda)'s two rescales are two), chosen by ``kind`` (a branch that is
-perfectly predicted). Everything in the step is
-inlined (``inline="always"``: a call that is not inlined costs more than a whole Q-learning
-step) and the kernels run without reference counting (``_nrt=False``: they allocate
-nothing), each compiled once and cached on disk.
+Each learner gets kernels of its own (``kernels(module)``), built from its module's
+``prepare`` and ``update`` alone: a kernel compiles only its learner's code, in seconds, and
+a new learner makes no other learner's kernels slower to compile. The learners' helpers are
+``jit.inlined``, so LLVM inlines the whole step into the loop (a call that is not inlined
+costs more than a whole Q-learning step). Every kernel is cached on disk
+(qlambda/_cache.py): the closures are keyed by the learner module they are built for.
 """
 
 import itertools
+from collections.abc import Callable
+from types import ModuleType
+from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from . import rng
-from .learners import fast, fast_sweep, naive, pw, q
+from .jit import compiled, inlined, kernel
 
 # The 24 orders of four actions: taking the first maximum in a uniformly drawn order breaks
 # ties uniformly at random in one pass (counting ties first made selection twice as slow).
 ORDERS_OF_FOUR = np.array(list(itertools.permutations(range(4))), dtype=np.int64)
 
 
-@njit(cache=True, inline="always")
+@inlined
 def greedy_action(Q, s, n_actions, u):
     """argmax_a Q(s, a), ties broken uniformly at random by u, a uniform number in [0, 1).
 
@@ -61,7 +63,7 @@ def greedy_action(Q, s, n_actions, u):
     return arg
 
 
-@njit(cache=True, inline="always")
+@inlined
 def max_random_action(Q, s, n_actions, p_max, state_rng):
     """Greedy with probability P_max, else a uniformly random action (two draws a step)."""
     explore = rng.uniform(state_rng) >= p_max
@@ -70,70 +72,7 @@ def max_random_action(Q, s, n_actions, p_max, state_rng):
     return np.int64(u * n_actions) if explore else greedy  # a select, not a branch
 
 
-@njit(cache=True, inline="always")
-def prepare(kind, Q, F, I, H, G, C, s):
-    """The learner's work before an action is selected in s (Fast Q(lambda)'s Local Updates)."""
-    if kind == fast.KIND:
-        fast.prepare(Q, F, I, H, G, C, s)
-    elif kind == fast_sweep.KIND:
-        fast_sweep.prepare(Q, F, I, H, G, C, s)
-
-
-@njit(cache=True, inline="always")
-def update(kind, Q, F, I, H, G, C, s, a, r, s_next, terminal):
-    """One learning step of the learner `kind`."""
-    if kind == q.KIND:
-        q.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
-    elif kind == fast.KIND:
-        fast.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
-    elif kind == fast_sweep.KIND:
-        fast_sweep.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
-    elif kind == pw.KIND:
-        pw.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
-    else:
-        naive.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
-
-
-@njit(cache=True, inline="always")
-def run_steps(kind, st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
-              p_start, p_end, step_reward, goal_reward, episodic, s):
-    """Run steps [t_begin, t_begin + n_steps) from state s; return (reward, goals, s)."""
-    Q, F, I, H, G, C = st
-    n_actions = next_state.shape[1]
-    reward = 0.0
-    goals = 0
-    slope = (p_end - p_start) / total_steps
-    for t in range(t_begin, t_begin + n_steps):
-        prepare(kind, Q, F, I, H, G, C, s)  # Fast Q(lambda): Local Update Q(s, .) first
-        a = max_random_action(Q, s, n_actions, p_start + slope * t, state_rng)
-        s_next = next_state[s, a]
-        if s_next == goal:
-            reward += goal_reward
-            goals += 1
-            if episodic:  # the trial ends: no bootstrap from G, traces reset
-                update(kind, Q, F, I, H, G, C, s, a, goal_reward, s_next, True)
-            else:  # one endless trial: G leads back to S like any other move
-                update(kind, Q, F, I, H, G, C, s, a, goal_reward, start, False)
-            s = start
-        else:
-            reward += step_reward
-            update(kind, Q, F, I, H, G, C, s, a, step_reward, s_next, False)
-            s = s_next
-    return reward, goals, s
-
-
-@njit(cache=True, inline="always")
-def replay_steps(kind, st, states, actions, rewards, next_states, terminals):
-    """Feed a recorded experience sequence to a learner, exactly as Learner.update does one
-    experience at a time."""
-    Q, F, I, H, G, C = st
-    for i in range(states.shape[0]):
-        prepare(kind, Q, F, I, H, G, C, states[i])
-        update(kind, Q, F, I, H, G, C, states[i], actions[i], rewards[i], next_states[i],
-               terminals[i])
-
-
-@njit(cache=True)
+@compiled
 def walk(next_state, start, goal, actions, step_reward, goal_reward):
     """The experience of a walk taking ``actions``, in replay_steps' arrays; the goal ends
     the trial and the walk goes on from the start."""
@@ -154,80 +93,78 @@ def walk(next_state, start, goal, actions, step_reward, goal_reward):
     return states, actions, rewards, next_states, terminals
 
 
-# One compiled kernel per learner kind, each inlining run_steps with its kind as a constant,
-# so the compiler drops the other kinds' code (one kernel for all, choosing by a variable,
-# ran Fast Q(lambda) twice as slow). Module-level functions, so numba caches them on disk.
-@njit(cache=True, _nrt=False, error_model="numpy")
-def run_block_q(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
-                p_start, p_end, step_reward, goal_reward, episodic, s):
-    return run_steps(q.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
-                     total_steps, p_start, p_end, step_reward, goal_reward, episodic, s)
+class Kernels(NamedTuple):
+    """One learner's compiled entry points; each takes the learner's state tuple first."""
+
+    run_block: Callable  # (st, next_state, start, goal, rng, t_begin, n_steps, total_steps,
+    # p_start, p_end, step_reward, goal_reward, episodic, s) -> (reward, goals, s)
+    replay: Callable  # (st, states, actions, rewards, next_states, terminals)
+    step: Callable  # (st, s, a, r, s_next, terminal): one update of the step API
+    prepare: Callable  # (st, s): Q(s, .) current, as before an action is selected in s
 
 
-@njit(cache=True, _nrt=False, error_model="numpy")
-def run_block_pw(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
-                 p_start, p_end, step_reward, goal_reward, episodic, s):
-    return run_steps(pw.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
-                     total_steps, p_start, p_end, step_reward, goal_reward, episodic, s)
+_KERNELS: dict[str, Kernels] = {}
 
 
-@njit(cache=True, _nrt=False, error_model="numpy")
-def run_block_fast(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
-                   p_start, p_end, step_reward, goal_reward, episodic, s):
-    return run_steps(fast.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
-                     total_steps, p_start, p_end, step_reward, goal_reward, episodic, s)
+def kernels(learner: ModuleType) -> Kernels:
+    """The compiled kernels of a learner module (built once a process; numba compiles each
+    on its first call, or loads it from the disk cache)."""
+    built = _KERNELS.get(learner.__name__)
+    if built is None:
+        built = _KERNELS[learner.__name__] = _build(learner)
+    return built
 
 
-@njit(cache=True, _nrt=False, error_model="numpy")
-def run_block_fast_sweep(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
-                         p_start, p_end, step_reward, goal_reward, episodic, s):
-    return run_steps(fast_sweep.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
-                     total_steps, p_start, p_end, step_reward, goal_reward, episodic, s)
+def _build(learner: ModuleType) -> Kernels:
+    """The kernels of one learner: the module is a constant of each closure, so its
+    prepare and update are called directly and inlined."""
 
+    @kernel
+    def run_block(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
+                  p_start, p_end, step_reward, goal_reward, episodic, s):
+        """Run steps [t_begin, t_begin + n_steps) from state s; return (reward, goals, s)."""
+        Q, F, I, H, G, C = st  # unpacked once: a tuple in the step costs per-step work
+        n_actions = next_state.shape[1]
+        reward = 0.0
+        goals = 0
+        slope = (p_end - p_start) / total_steps
+        for t in range(t_begin, t_begin + n_steps):
+            learner.prepare(Q, F, I, H, G, C, s)  # Fast Q(lambda): Local Update Q(s, .) first
+            a = max_random_action(Q, s, n_actions, p_start + slope * t, state_rng)
+            s_next = next_state[s, a]
+            if s_next == goal:
+                reward += goal_reward
+                goals += 1
+                if episodic:  # the trial ends: no bootstrap from G, traces reset
+                    learner.update(Q, F, I, H, G, C, s, a, goal_reward, s_next, True)
+                else:  # one endless trial: G leads back to S like any other move
+                    learner.update(Q, F, I, H, G, C, s, a, goal_reward, start, False)
+                s = start
+            else:
+                reward += step_reward
+                learner.update(Q, F, I, H, G, C, s, a, step_reward, s_next, False)
+                s = s_next
+        return reward, goals, s
 
-@njit(cache=True, _nrt=False, error_model="numpy")
-def run_block_naive(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
-                    p_start, p_end, step_reward, goal_reward, episodic, s):
-    return run_steps(naive.KIND, st, next_state, start, goal, state_rng, t_begin, n_steps,
-                     total_steps, p_start, p_end, step_reward, goal_reward, episodic, s)
+    @kernel
+    def replay(st, states, actions, rewards, next_states, terminals):
+        """Feed a recorded experience sequence to the learner, as step() does one at a time."""
+        Q, F, I, H, G, C = st
+        for i in range(states.shape[0]):
+            learner.prepare(Q, F, I, H, G, C, states[i])
+            learner.update(Q, F, I, H, G, C, states[i], actions[i], rewards[i],
+                           next_states[i], terminals[i])
 
+    @kernel
+    def step(st, s, a, r, s_next, terminal):
+        Q, F, I, H, G, C = st
+        learner.prepare(Q, F, I, H, G, C, s)
+        learner.update(Q, F, I, H, G, C, s, a, r, s_next, terminal)
 
-@njit(cache=True, _nrt=False, error_model="numpy")
-def replay_q(st, states, actions, rewards, next_states, terminals):
-    replay_steps(q.KIND, st, states, actions, rewards, next_states, terminals)
+    @kernel
+    def prepare(st, s):
+        Q, F, I, H, G, C = st
+        learner.prepare(Q, F, I, H, G, C, s)
 
+    return Kernels(run_block, replay, step, prepare)
 
-@njit(cache=True, _nrt=False, error_model="numpy")
-def replay_pw(st, states, actions, rewards, next_states, terminals):
-    replay_steps(pw.KIND, st, states, actions, rewards, next_states, terminals)
-
-
-@njit(cache=True, _nrt=False, error_model="numpy")
-def replay_fast(st, states, actions, rewards, next_states, terminals):
-    replay_steps(fast.KIND, st, states, actions, rewards, next_states, terminals)
-
-
-@njit(cache=True, _nrt=False, error_model="numpy")
-def replay_fast_sweep(st, states, actions, rewards, next_states, terminals):
-    replay_steps(fast_sweep.KIND, st, states, actions, rewards, next_states, terminals)
-
-
-@njit(cache=True, _nrt=False, error_model="numpy")
-def replay_naive(st, states, actions, rewards, next_states, terminals):
-    replay_steps(naive.KIND, st, states, actions, rewards, next_states, terminals)
-
-
-_RUN_BLOCK = {q.KIND: run_block_q, pw.KIND: run_block_pw, fast.KIND: run_block_fast,
-              fast_sweep.KIND: run_block_fast_sweep, naive.KIND: run_block_naive}
-_REPLAY = {q.KIND: replay_q, pw.KIND: replay_pw, fast.KIND: replay_fast,
-           fast_sweep.KIND: replay_fast_sweep, naive.KIND: replay_naive}
-
-
-def run_block(kind, st, *args):
-    """The whole-run loop of learner `kind` for one block (see run_steps)."""
-    return _RUN_BLOCK[kind](st, *args)
-
-
-def replay(kind, st, *experience):
-    """Replay recorded experience into learner `kind` (see replay_steps)."""
-    _REPLAY[kind](st, *experience)

@@ -12,12 +12,19 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+
+# The suite's kernels go to a folder of its own under tmp, shared by its subprocesses and Ray
+# workers (they inherit the environment); each kernel compiles once, in the first process
+# that needs it, while the others wait for it (qlambda/compile.py). Set it to keep kernels
+# between runs: QLAMBDA_KERNEL_CACHE=~/.cache/qlambda pytest
+os.environ.setdefault("QLAMBDA_KERNEL_CACHE", tempfile.mkdtemp(prefix="qlambda-kernels-"))
 
 REPO = Path(__file__).resolve().parent.parent
 TESTS = Path(__file__).resolve().parent
@@ -312,11 +319,3 @@ def assert_store_holds_grid(uri: str, specs, experiment: str = "qlambda",
         assert got == reference[key], (f"point {key}: recorded metrics {got} differ from an "
                                        f"undisturbed run {reference[key]}")
     return finished
-
-
-def pytest_sessionstart(session):
-    """Compile the numba kernels once, before any test: on a fresh checkout the cache is empty,
-    and every Ray actor or subprocess started before it fills would compile them again."""
-    import qlambda
-
-    qlambda.warm_up()

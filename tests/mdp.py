@@ -4,7 +4,6 @@ qlambda.experiment.random_walk)."""
 import numpy as np
 
 import qlambda
-from qlambda import loop
 
 
 def random_mdp_experience(n_states, n_actions, steps, seed, p_terminal=0.05):
@@ -25,7 +24,7 @@ def random_mdp_experience(n_states, n_actions, steps, seed, p_terminal=0.05):
 def replay(name, n_states, n_actions, experience, **params):
     """Q-table of learner `name` after the compiled replay of `experience`."""
     learner = qlambda.make_learner(name, n_states, n_actions, **params)
-    loop.replay(learner.kernel.KIND, learner.state, *experience)
+    learner.replay(*experience)
     return learner.q_table()
 
 

@@ -11,7 +11,6 @@ import pytest
 
 import qlambda
 from jobs import bench
-from qlambda import loop
 from qlambda.experiment import random_walk
 
 
@@ -38,7 +37,7 @@ def test_the_timed_replay_leaves_the_learner_where_its_step_api_would(maze):
     replayed = bench.bench_learner(maze, "fast", 0.9, 0.2)
     blocks = bench.time_updates(maze, "fast", 0.9, 0.2, walk)
     assert blocks.shape == (3,) and (blocks >= 0).all()
-    loop.replay(replayed.kernel.KIND, replayed.state, *walk)
+    replayed.replay(*walk)
     stepped = bench.bench_learner(maze, "fast", 0.9, 0.2)
     for s, a, r, s_next, terminal in zip(*walk, strict=True):
         stepped.update(s, a, r, s_next, terminal)

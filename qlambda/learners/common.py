@@ -19,7 +19,8 @@ H is doubly linked, so insert and delete are O(1) and no SAP is listed twice.
 """
 
 import numpy as np
-from numba import njit
+
+from ..jit import compiled, inlined
 
 C_ACTIONS, C_UPDATES = 0, 1  # every learner's C starts with these
 H_NEXT, H_PREV, H_MEMBER = 0, 1, 2
@@ -40,7 +41,7 @@ def new_state(n_states, n_actions, *, float_fields, int_fields, floats, ints=())
     )
 
 
-@njit(cache=True, inline="always")
+@inlined
 def learning_rate(alpha0, beta, k):
     """alpha_k = alpha0 / k**beta for the k-th occurrence of a SAP."""
     if beta == 0.0:
@@ -48,7 +49,7 @@ def learning_rate(alpha0, beta, k):
     return alpha0 / k**beta
 
 
-@njit(cache=True, inline="always")
+@inlined
 def max_value(Q, s, n_actions):
     """V(s) = max_a Q(s, a)."""
     base = s * n_actions
@@ -59,7 +60,7 @@ def max_value(Q, s, n_actions):
     return v
 
 
-@njit(cache=True, inline="always")
+@inlined
 def history_insert(H, node):
     head = H.shape[1] - 1
     first = H[H_NEXT, head]
@@ -70,14 +71,14 @@ def history_insert(H, node):
     H[H_MEMBER, node] = 1
 
 
-@njit(cache=True, inline="always")
+@inlined
 def history_remove(H, node):
     H[H_NEXT, H[H_PREV, node]] = H[H_NEXT, node]
     H[H_PREV, H[H_NEXT, node]] = H[H_PREV, node]
     H[H_MEMBER, node] = 0
 
 
-@njit(cache=True)
+@compiled
 def history_clear(H):
     head = H.shape[1] - 1
     node = H[H_NEXT, head]

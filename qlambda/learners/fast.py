@@ -56,13 +56,11 @@ Layout and order, chosen for speed (README, Speed); none changes a result beyond
 """
 
 import numpy as np
-from numba import njit
 from numba.core import types
 from numba.extending import intrinsic
 
+from ..jit import compiled, inlined
 from .common import C_ACTIONS, C_UPDATES, learning_rate
-
-KIND = 2  # this learner's branch in qlambda.loop's kernels
 
 EPOCH_RING = 1 << 16  # slots; a state's epoch is settled before its slot is reused
 MAX_LIVE_EPOCHS = 128  # more, and every state is settled: closing an epoch stays O(128) (the
@@ -85,8 +83,10 @@ C_REPLACING, C_EPOCH, C_SYNCED, C_LIVE, C_EPOCHS = range(2, 7)  # C_LIVE: the ol
 
 def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
               rescale_threshold, trace_floor, **_):
-    """The six arrays of qlambda.loop, with the dimensions every learner's have (the loop's
-    kernels type every learner's branch): F and I are a single row (see at); H is unused."""
+    """The six state arrays (learners/common.py): F and I are a single row (see at); H is
+    unused."""
+    if trace_floor is None:  # the default: a trace survives about two rescales
+        trace_floor = rescale_threshold**2
     n_saps = n_states * n_actions
     gamma_lambda = gamma * lam
     negligible = max(trace_floor * rescale_threshold * gamma_lambda * (1.0 - gamma_lambda),
@@ -118,7 +118,7 @@ def fma(typingctx, x, y, z):
     return types.float64(types.float64, types.float64, types.float64), codegen
 
 
-@njit(cache=True)
+@compiled
 def fill_rates(G, alpha0, beta):
     """The tables of alpha_k, computed by learning_rate itself, so a lookup is bit-identical,
     and of alpha_k / alpha_{k-1} (1 for k = 1: A is 0 before a SAP's first occurrence)."""
@@ -129,7 +129,7 @@ def fill_rates(G, alpha0, beta):
         G[G_RATIOS + k] = G[G_RATES + k] / G[G_RATES + k - 1]
 
 
-@njit(cache=True, inline="always")
+@inlined
 def rate(G, k):
     """alpha_k = alpha0 / k**beta."""
     if k < U(RATE_TABLE):
@@ -137,7 +137,7 @@ def rate(G, k):
     return learning_rate(G[G_ALPHA0], G[G_BETA], k)
 
 
-@njit(cache=True, inline="always")
+@inlined
 def rate_ratio(G, k, alpha):
     """alpha_k / alpha_{k-1}, given alpha = alpha_k."""
     if k < U(RATE_TABLE):
@@ -145,47 +145,47 @@ def rate_ratio(G, k, alpha):
     return alpha / learning_rate(G[G_ALPHA0], G[G_BETA], k - U(1))
 
 
-@njit(cache=True, inline="always")
+@inlined
 def at(node, field):
     """Where a SAP's float field is in F's one row: a constant stride, so the index is one
     multiply-add (a row per SAP would cost a multiplication by a stride read from memory)."""
     return U(F_WIDTH) * node + U(field)
 
 
-@njit(cache=True, inline="always")
+@inlined
 def epoch_at(C, s):
     """Where state s's epoch is in I's one row (a SAP's k is at its node)."""
     return U(C[C_EPOCHS]) + U(s)
 
 
-@njit(cache=True, inline="always")
+@inlined
 def ring_at(epoch):
     """Where c_e is (g_e follows); the low bits of an epoch that wrapped in int32 are kept."""
     return U(G_RING) + U(2) * (U(epoch) & U(EPOCH_RING - 1))
 
 
-@njit(cache=True, inline="always")
+@inlined
 def local_update(F, node, delta):
     """LU lines 1-2 for a SAP of this epoch: Q(s, a) + alpha_k (Delta - delta(s, a)) l'(s, a)
     = B + A Delta, and delta(s, a) <- Delta leaves B and A as they are."""
     return fma(F[0, at(node, F_SLOPE)], delta, F[0, at(node, F_ANCHOR)])
 
 
-@njit(cache=True, inline="always")
+@inlined
 def delta_seen(G, epoch):
     """The Delta a SAP of `epoch` is Local-Updated to: c_e + g_e Delta."""
     slot = ring_at(epoch)
     return fma(G[slot + U(1)], G[G_DELTA], G[slot])
 
 
-@njit(cache=True, inline="always")
+@inlined
 def anchor(F, node, q_value, slope, delta_now):
     """Store a SAP's new A and its B = Q - A delta with delta = Delta (LU line 2)."""
     F[0, at(node, F_SLOPE)] = slope
     F[0, at(node, F_ANCHOR)] = fma(-slope, delta_now, q_value)
 
 
-@njit(cache=True, inline="always")
+@inlined
 def end_trace(F, node, delta):
     """A SAP's trace ends (l' <- 0) with its value kept: B takes its value at delta (LU line 1)
     and A = alpha_k l' becomes 0."""
@@ -193,7 +193,7 @@ def end_trace(F, node, delta):
     F[0, at(node, F_SLOPE)] = 0.0
 
 
-@njit(cache=True, inline="always")
+@inlined
 def evaluate_state(Q, F, I, G, C, s):
     """Q(s, a) for every action a of s, Local-Updated, into Q."""
     n_actions = U(C[C_ACTIONS])
@@ -203,7 +203,7 @@ def evaluate_state(Q, F, I, G, C, s):
         Q[node] = local_update(F, U(node), delta)  # LU lines 1-2
 
 
-@njit(cache=True, inline="always")
+@inlined
 def join_epoch(F, I, G, C, s):
     """Before (s_t, a_t) is updated: if s was last anchored in an earlier epoch, the rescales
     and trial ends since apply to it. Each action takes the Delta collected since (B += A c_e:
@@ -226,7 +226,7 @@ def join_epoch(F, I, G, C, s):
     C[C_UPDATES] += C[C_ACTIONS]
 
 
-@njit(cache=True, inline="always")
+@inlined
 def prepare(Q, F, I, H, G, C, s):
     """Local Update every action of s into Q: before an action is selected there, or V(s)
     is read.
@@ -240,7 +240,7 @@ def prepare(Q, F, I, H, G, C, s):
     C[C_UPDATES] += C[C_ACTIONS]
 
 
-@njit(cache=True, inline="always")
+@inlined
 def value(Q, base, n_actions):
     """V(s) = max_a Q(s, a), s's actions at base."""
     if n_actions == U(4):
@@ -251,7 +251,7 @@ def value(Q, base, n_actions):
     return v
 
 
-@njit(cache=True, inline="always")
+@inlined
 def step_error(G, target, v_s, phi):
     """GU lines 3 and 5, given the target r_t + gamma V(s_{t+1}): the new Delta."""
     e_phi = (target - v_s) * phi  # GU line 3: e_t = r + gamma V(s_{t+1}) - V(s_t), times phi_t
@@ -260,7 +260,7 @@ def step_error(G, target, v_s, phi):
     return delta_now
 
 
-@njit(cache=True, inline="always")
+@inlined
 def carry_values(Q, F, base, delta_then, factor, r, v_s, phi, gamma):
     """GU line 1 for a state with four actions (the mazes), anchored at base, whose SAPs see
     delta_then now and take `factor` of each e_t phi_t; then s_{t+1}'s values after line 5
@@ -288,7 +288,7 @@ def carry_values(Q, F, base, delta_then, factor, r, v_s, phi, gamma):
     return fma(gamma, v_next, r)  # r_t + gamma V(s_{t+1})
 
 
-@njit(cache=True, inline="always")
+@inlined
 def carry_four(Q, F, I, G, C, s_next, r, v_s, phi):
     """GU lines 1-5 for a state with four actions: carry_values with s_{t+1}'s epoch's view.
     Returns r_t + gamma V(s_{t+1}) and the new Delta."""
@@ -300,7 +300,7 @@ def carry_four(Q, F, I, G, C, s_next, r, v_s, phi):
     return target, step_error(G, target, v_s, phi)
 
 
-@njit(cache=True, inline="always")
+@inlined
 def carry_any(Q, F, I, G, C, s_next, r, v_s, phi):
     """carry_four for any number of actions, through memory."""
     n_actions = U(C[C_ACTIONS])
@@ -317,7 +317,7 @@ def carry_any(Q, F, I, G, C, s_next, r, v_s, phi):
     return target, delta_now
 
 
-@njit(cache=True, inline="always")
+@inlined
 def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     """Global Update(s_t, a_t, r_t, s_{t+1}); Q(s_t, .) must be current (call prepare first)."""
     n_actions = U(C[C_ACTIONS])
@@ -358,7 +358,7 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
         end_trial(Q, F, I, H, G, C)
 
 
-@njit(cache=True, inline="always")
+@inlined
 def replace_traces(F, C, s, current, delta_now, phi):
     """GU line 8, replacing: l'(s_t, .) <- 0, l'(s_t, a_t) <- 1/phi_t; first let the other
     actions collect this step's e_t phi_t, or it is lost (trap 3). Returns the new l'."""
@@ -370,7 +370,7 @@ def replace_traces(F, C, s, current, delta_now, phi):
     return 1.0 / phi
 
 
-@njit(cache=True, inline="always")
+@inlined
 def close_epoch(F, I, G, C, factor):
     """The epoch ends: every live epoch e collects its Delta (c_e += g_e Delta) and its
     traces take `factor` (g_e *= factor: phi_t at a rescale, 0 at a trial end); an epoch
@@ -397,7 +397,7 @@ def close_epoch(F, I, G, C, factor):
     C[C_LIVE] = live
 
 
-@njit(cache=True)
+@compiled
 def settle_epochs(F, I, G, C):
     """Every state joins the current epoch (join_epoch), so no SAP refers to an earlier
     epoch's ring slot any more: once every EPOCH_RING - 1 epochs."""
@@ -405,7 +405,7 @@ def settle_epochs(F, I, G, C):
         join_epoch(F, I, G, C, U(s))
 
 
-@njit(cache=True)
+@compiled
 def end_trial(Q, F, I, H, G, C):
     """Multi-trial: phi <- 1, N <- N + 1, Delta_N <- 0, every trace reset: an epoch ends with
     factor 0, and states join the new one when next updated (join_epoch), so O(1): O(the live
@@ -415,7 +415,7 @@ def end_trial(Q, F, I, H, G, C):
     C[C_SYNCED] = -1
 
 
-@njit(cache=True)
+@compiled
 def settle(Q, F, I, H, G, C):
     """Every Q-value with its pending updates applied, into Q (what q_table() needs); reading
     Q is not learning, so these Local Updates are not counted. The state the last Global

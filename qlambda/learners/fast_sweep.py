@@ -50,8 +50,8 @@ Layout and order, chosen for speed (README, Speed); none changes a result beyond
 """
 
 import numpy as np
-from numba import njit
 
+from ..jit import compiled, inlined
 from . import fast
 from .common import C_ACTIONS, C_UPDATES
 from .fast import (
@@ -71,8 +71,6 @@ from .fast import (
     value,
 )
 
-KIND = 4  # this learner's branch in qlambda.loop's kernels
-
 TRIAL_RING = 1024
 I_WIDTH, I_VISITS, I_TRIAL = 2, 0, 1  # I: the occurrence count k and the trial of the SAP's
 # state, side by side (int_at)
@@ -86,9 +84,10 @@ C_REPLACING, C_TRIAL, C_SYNCED, C_H_LENGTH, C_H_ORIGIN, C_TRACES = range(2, 8)
 
 def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
               rescale_threshold, trace_floor, **_):
-    """The six arrays of qlambda.loop, with the dimensions and types every learner's have
-    (the loop's kernels type every learner's branch): F and I are a single row (see
-    fast.at), H has a spare member slot (join_history)."""
+    """The six state arrays (learners/common.py): F and I are a single row (see fast.at),
+    H has a spare member slot (join_history)."""
+    if trace_floor is None:  # the default: a trace survives about two rescales
+        trace_floor = rescale_threshold**2
     n_saps = n_states * n_actions
     F = np.zeros((1, (F_WIDTH + 1) * n_saps))
     H = np.zeros((2, n_saps + 1), dtype=np.int64)
@@ -101,26 +100,26 @@ def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
     return np.zeros(n_saps), F, np.zeros((1, I_WIDTH * n_saps), dtype=np.int64), H, G, C
 
 
-@njit(cache=True, inline="always")
+@inlined
 def int_at(node, field):
     """Where a SAP's int field is in I's one row."""
     return U(I_WIDTH) * node + U(field)
 
 
-@njit(cache=True, inline="always")
+@inlined
 def trace_at(C, node):
     """Where a SAP's l' is in F's one row."""
     return U(C[C_TRACES]) + node
 
 
-@njit(cache=True, inline="always")
+@inlined
 def end_trace(F, C, node, delta):
     """fast.end_trace, and l' <- 0."""
     fast.end_trace(F, node, delta)
     F[0, trace_at(C, node)] = 0.0
 
 
-@njit(cache=True, inline="always")
+@inlined
 def replace_traces(F, C, s, current, delta_now, phi):
     """fast.replace_traces with this layout's l'."""
     n_actions = U(C[C_ACTIONS])
@@ -131,18 +130,18 @@ def replace_traces(F, C, s, current, delta_now, phi):
     return 1.0 / phi
 
 
-@njit(cache=True, inline="always")
+@inlined
 def delta_slot(trial):
     return U(G_RING) + (U(trial) & U(TRIAL_RING - 1))
 
 
-@njit(cache=True, inline="always")
+@inlined
 def delta_of_state(I, G, base):
     """Delta_M of the trial M of the state whose first SAP is base."""
     return G[delta_slot(I[0, int_at(base, I_TRIAL)])]
 
 
-@njit(cache=True, inline="always")
+@inlined
 def evaluate_state(Q, F, I, G, C, s):
     """Q(s, a) for every action a of s, Local-Updated, into Q."""
     n_actions = U(C[C_ACTIONS])
@@ -152,7 +151,7 @@ def evaluate_state(Q, F, I, G, C, s):
         Q[node] = local_update(F, U(node), delta)  # LU lines 1-2
 
 
-@njit(cache=True, inline="always")
+@inlined
 def join_trial(F, I, G, C, s):
     """Multi-trial, before (s_t, a_t) is updated: if s was last seen in an earlier trial, its
     traces ended with that trial. Each action's B takes its final value (LU line 1 with that
@@ -168,7 +167,7 @@ def join_trial(F, I, G, C, s):
         I[0, int_at(U(node), I_TRIAL)] = now
 
 
-@njit(cache=True, inline="always")
+@inlined
 def prepare(Q, F, I, H, G, C, s):
     """Local Update every action of s into Q: before an action is selected there, or V(s)
     is read.
@@ -182,7 +181,7 @@ def prepare(Q, F, I, H, G, C, s):
     C[C_UPDATES] += C[C_ACTIONS]
 
 
-@njit(cache=True, inline="always")
+@inlined
 def step_error(G, target, v_s, phi, slot):
     """GU lines 3 and 5, given the target r_t + gamma V(s_{t+1}): the new Delta."""
     e_phi = (target - v_s) * phi  # GU line 3: e_t = r + gamma V(s_{t+1}) - V(s_t), times phi_t
@@ -191,7 +190,7 @@ def step_error(G, target, v_s, phi, slot):
     return delta_now
 
 
-@njit(cache=True, inline="always")
+@inlined
 def carry_four(Q, F, I, G, C, s_next, r, v_s, phi, slot):
     """GU lines 1-5 for a state with four actions (fast.carry_values): a state of an earlier
     trial takes none of e_t phi_t (its traces ended). Returns r_t + gamma V(s_{t+1}) and the
@@ -202,7 +201,7 @@ def carry_four(Q, F, I, G, C, s_next, r, v_s, phi, slot):
     target = carry_values(Q, F, base, G[delta_slot(last)], keep, r, v_s, phi, G[G_GAMMA])
     return target, step_error(G, target, v_s, phi, slot)
 
-@njit(cache=True, inline="always")
+@inlined
 def carry_any(Q, F, I, G, C, s_next, r, v_s, phi, slot):
     """carry_four for any number of actions, through memory."""
     n_actions = U(C[C_ACTIONS])
@@ -219,7 +218,7 @@ def carry_any(Q, F, I, G, C, s_next, r, v_s, phi, slot):
     return target, delta_now
 
 
-@njit(cache=True, inline="always")
+@inlined
 def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     """Global Update(s_t, a_t, r_t, s_{t+1}); Q(s_t, .) must be current (call prepare first)."""
     n_actions = U(C[C_ACTIONS])
@@ -263,7 +262,7 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
         end_trial(Q, F, I, H, G, C)
 
 
-@njit(cache=True, inline="always")
+@inlined
 def join_history(H, C, node):
     """Addendum: (s_t, a_t) joins H unless it is in it, by its own record (trap 4): its
     position plus the trial's origin, so a record below the origin is not a member (it left
@@ -278,7 +277,7 @@ def join_history(H, C, node):
     C[C_H_LENGTH] = length + np.int64(joins)
 
 
-@njit(cache=True)
+@compiled
 def rescale(Q, F, I, H, G, C):
     """The machine-precision addendum: fold phi into every live l', restart Delta and phi.
 
@@ -309,7 +308,7 @@ def rescale(Q, F, I, H, G, C):
     G[G_PHI] = 1.0  # phi <- 1
 
 
-@njit(cache=True)
+@compiled
 def end_trial(Q, F, I, H, G, C):
     """Multi-trial: phi <- 1, N <- N + 1, Delta_N <- 0; traces reset lazily (join_trial) and
     H emptied, so O(1), except once every TRIAL_RING - 1 trials (settle_ended_trials)."""
@@ -323,7 +322,7 @@ def end_trial(Q, F, I, H, G, C):
     C[C_SYNCED] = -1
 
 
-@njit(cache=True)
+@compiled
 def settle_ended_trials(F, I, G, C):
     """Every state last seen in an earlier trial takes its final values (join_trial), so no
     SAP refers to an earlier trial's Delta any more: once every TRIAL_RING - 1 trials."""
@@ -331,7 +330,7 @@ def settle_ended_trials(F, I, G, C):
         join_trial(F, I, G, C, U(s))
 
 
-@njit(cache=True)
+@compiled
 def settle(Q, F, I, H, G, C):
     """Every Q-value with its pending updates applied, into Q (what q_table() needs); reading
     Q is not learning, so these Local Updates are not counted. The state the last Global

@@ -1,12 +1,10 @@
 """A dense, textbook Q(lambda) (Peng & Williams' update order): every SAP's trace and Q-value
 is touched every step, O(|S||A|) a step. The reference the exactness tests compare against."""
 
-from numba import njit
 
+from ..jit import compiled, inlined
 from .common import C_ACTIONS, C_UPDATES, learning_rate, max_value
 from .common import new_state as _layout
-
-KIND = 3  # this learner's branch in qlambda.loop's kernels
 
 F_TRACE = 0
 I_VISITS = 0
@@ -19,12 +17,12 @@ def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing, **_):
                    floats=[gamma, gamma * lam, alpha0, beta], ints=[int(replacing)])
 
 
-@njit(cache=True, inline="always")
+@inlined
 def prepare(Q, F, I, H, G, C, s):
     """Nothing is postponed."""
 
 
-@njit(cache=True, inline="always")
+@inlined
 def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     n_actions = C[C_ACTIONS]
     node = s * n_actions + a
@@ -48,7 +46,7 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     C[C_UPDATES] += Q.shape[0] + 1
 
 
-@njit(cache=True)
+@compiled
 def settle(Q, F, I, H, G, C):
     """Nothing is postponed."""
 

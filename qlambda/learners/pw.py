@@ -9,8 +9,8 @@ to every traced SAP (rate="current"); rate="own" applies each SAP's own alpha_k(
 Fast Q(lambda) does (NOTES.md, trap 2). With beta = 0 the two are the same.
 """
 
-from numba import njit
 
+from ..jit import compiled, inlined
 from .common import (
     C_ACTIONS,
     C_UPDATES,
@@ -24,13 +24,12 @@ from .common import (
 )
 from .common import new_state as _layout
 
-KIND = 1  # this learner's branch in qlambda.loop's kernels
-
 F_TRACE, F_ALPHA = 0, 1  # l(s, a); alpha_k(s, a) of its latest occurrence (rate="own")
 I_VISITS = 0
 G_GAMMA, G_GAMMA_LAMBDA, G_CUTOFF, G_ALPHA0, G_BETA = 0, 1, 2, 3, 4
 C_REPLACING, C_OWN_RATE = 2, 3
 RATES = ("current", "own")
+DEFAULT_CUTOFF = 0.01  # epsilon: the paper's value is illegible; 0.01 is ours (NOTES.md)
 
 
 def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, cutoff, replacing,
@@ -42,12 +41,12 @@ def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, cutoff, replacin
     return st
 
 
-@njit(cache=True, inline="always")
+@inlined
 def prepare(Q, F, I, H, G, C, s):
     """PW updates every traced SAP at once: Q(s, .) is always current."""
 
 
-@njit(cache=True, inline="always")
+@inlined
 def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     n_actions = C[C_ACTIONS]
     current = s * n_actions + a
@@ -90,7 +89,7 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
         end_trial(F, H)
 
 
-@njit(cache=True)
+@compiled
 def end_trial(F, H):
     """A trial ended: every trace is reset (O(|H|))."""
     head = H.shape[1] - 1
@@ -101,7 +100,7 @@ def end_trial(F, H):
     history_clear(H)
 
 
-@njit(cache=True)
+@compiled
 def settle(Q, F, I, H, G, C):
     """Nothing is postponed."""
 

@@ -1,11 +1,9 @@
 """One-step Q-learning (Watkins): Q(s_t, a_t) += alpha_k e'_t."""
 
-from numba import njit
 
+from ..jit import compiled, inlined
 from .common import C_ACTIONS, C_UPDATES, learning_rate, max_value
 from .common import new_state as _layout
-
-KIND = 0  # this learner's branch in qlambda.loop's kernels
 
 I_VISITS = 0  # k of alpha_k per SAP
 G_GAMMA, G_ALPHA0, G_BETA = 0, 1, 2
@@ -16,12 +14,12 @@ def new_state(n_states, n_actions, *, gamma, alpha0, beta, **_):
                    floats=[gamma, alpha0, beta])
 
 
-@njit(cache=True, inline="always")
+@inlined
 def prepare(Q, F, I, H, G, C, s):
     """Nothing is postponed, so Q(s, .) is always current."""
 
 
-@njit(cache=True, inline="always")
+@inlined
 def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     n_actions = C[C_ACTIONS]
     node = s * n_actions + a
@@ -32,7 +30,7 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     C[C_UPDATES] += 1
 
 
-@njit(cache=True)
+@compiled
 def settle(Q, F, I, H, G, C):
     """Nothing to apply."""
 

@@ -1,0 +1,42 @@
+"""How the core compiles: three numba decorators, named once.
+
+Every compiled function is cached on disk (qlambda/_cache.py says where) and uses numpy's
+error model (a division by zero gives inf, never a Python exception), so a helper runs the
+same in a whole-run kernel and when the step API calls it from Python.
+
+- ``inlined``: a helper of the hot step. numba types and compiles it once, and LLVM inlines
+  it wherever it is called (``forceinline``: LLVM's alwaysinline). The step pays no call,
+  and a kernel's compile does not retype the helper's body: numba's own
+  ``inline="always"`` inlines at its IR level, retyping every inlined body in every
+  caller, which made one kernel take minutes to compile (docs/performance.md).
+- ``compiled``: a function called rarely (a trial end, a settle): a real call.
+- ``kernel``: an entry point called from Python that allocates nothing, so it runs without
+  numba's reference counting (``_nrt=False``).
+"""
+
+from contextlib import contextmanager
+
+import numba
+from numba import njit
+from numba.core import errors
+
+inlined = njit(cache=True, error_model="numpy", forceinline=True)
+compiled = njit(cache=True, error_model="numpy")
+kernel = njit(cache=True, error_model="numpy", _nrt=False)
+
+
+class KernelCompileError(RuntimeError):
+    """numba could not compile a kernel (an unsupported numba or llvmlite, say)."""
+
+
+@contextmanager
+def compiling(label: str):
+    """Turn a numba compile error inside into KernelCompileError: one line naming numba and
+    the kernel."""
+    try:
+        yield
+    except errors.NumbaError as error:
+        lines = str(error).strip().splitlines()
+        raise KernelCompileError(f"numba {numba.__version__} could not compile the {label} "
+                                 f"kernel: {lines[0] if lines else type(error).__name__}"
+                                 ) from error
