@@ -88,11 +88,14 @@ class PackageLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocato
 
 def is_cached(dispatcher) -> bool:
     """Whether numba's disk cache holds a compiled version of `dispatcher` for this machine."""
-    try:
-        index = dispatcher._cache._cache_file._load_index()
+    try:  # numba's index of a function holds one entry per (types, machine, code, closure)
+        cache = dispatcher._cache
+        index = cache._cache_file._load_index()
+        _, machine, code = cache._index_key(None, dispatcher.targetctx.codegen())
     except (AttributeError, OSError, EOFError, ValueError):
         return False
-    return bool(index)
+    # the closures of loop.kernels share one index (one qualname): match this one's code
+    return any(key[1:] == (machine, code) for key in index)
 
 
 @contextmanager

@@ -1,9 +1,9 @@
 """Pieces every learner shares: the state layout, the learning rate, V(s), and the history
 list H.
 
-Every learner's state is the same six arrays, so one compiled loop can unpack it once and
-hand plain arrays to the learner's inlined functions (unpacking a tuple inside the step
-costs reference counting of every array on every step):
+Every learner's state is a tuple of six arrays, which its kernels (qlambda/loop.py) unpack
+once and hand as plain arrays to the learner's inlined functions (unpacking a tuple inside
+the step costs work on every step):
 
     Q      float64 (n_saps,)      Q-values, node = s * n_actions + a (Fast Q(lambda): the
                                   current values of the states it reads, learners/fast.py)
@@ -13,8 +13,7 @@ costs reference counting of every array on every step):
     G      float64 (k_g,)         global floats (gamma, ...)
     C      int64   (k_c,)         global ints; C[0] = n_actions, C[1] = updates performed
 
-Fast Q(lambda) gives F, I and H shapes of its own, the same dimensions (learners/fast.py; its
-I is int32).
+Fast Q(lambda) gives F, I and H shapes of its own (learners/fast.py; its I is int32).
 H is doubly linked, so insert and delete are O(1) and no SAP is listed twice.
 """
 
