@@ -16,8 +16,10 @@ from . import learners, loop, rng, validate
 from .jit import compiling
 from .maze import Maze
 
-RESULTS_VERSION = 2  # bump when a result's meaning changes: the table refuses to mix versions
-# (2: Fast Q(lambda)'s lazy rescale, its own rule for dropping traces and its update count)
+RESULTS_VERSION = 3  # bump when a result's meaning changes: the table refuses to mix versions
+# (2: Fast Q(lambda)'s lazy rescale, its own rule for dropping traces and its update count;
+# 3: PW's pw_rate="own" is Fast Q(lambda)'s rule, alpha_{k-1} on the revisited SAP's share of
+# e_t, so every PW run with beta > 0 of the Table 1 preset changed)
 
 
 @dataclass(frozen=True, eq=False)

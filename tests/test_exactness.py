@@ -1,17 +1,24 @@
-"""Exactness: with a constant learning rate and no cutoff, PW and Fast Q(lambda) are the dense
-textbook Q(lambda), on random MDPs and maze walks, for both trace kinds, across trial ends."""
+"""Exactness: with no cutoff, PW and Fast Q(lambda) are the dense textbook Q(lambda), on
+random MDPs and maze walks, for both trace kinds, across trial ends: with a constant learning
+rate, and with each SAP's own rate alpha_k = 1/k^beta (Table 1's beta = 0.1-0.4), where PW's
+pw_rate="own" follows Fast Q(lambda)'s rule and both equal an independent dense own-rate
+Q(lambda) written here (dense_own_rate), also over 10^6 steps at Table 1's settings."""
 
 import math
 
+import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import qlambda
+from qlambda import loop
 from qlambda.experiment import random_walk
+from qlambda.learners import fast, options_of
 from qlambda.learners.fast import EPOCH_RING, MAX_LIVE_EPOCHS
 from qlambda.learners.fast_sweep import TRIAL_RING
+from qlambda.learners.registry import NEGLIGIBLE_GAMMA_LAMBDA
 from tests.mdp import random_mdp_experience, relative_error, replay
 
 LAMBDAS = (0.3, 0.7, 0.95, 0.99, 1.0)
@@ -80,20 +87,134 @@ def test_fast_and_pw_equal_dense_on_any_random_mdp(n_states, n_actions, seed, la
             f"Fast Q(lambda), {rescale} rescale, differs from dense"
 
 
+TINY_GAMMA_LAMBDA = 1e-100  # far below any trace that matters, above the registry's switch
+# to Q-learning (NEGLIGIBLE_GAMMA_LAMBDA), so the Fast kernel itself runs
+
+
 @pytest.mark.parametrize("gamma", GAMMAS)
-def test_fast_with_lambda_zero_is_q_learning_bit_for_bit(mdp_stream, gamma):
-    params = dict(gamma=gamma, alpha0=0.3, beta=0.4)
-    q = replay("q", 20, 4, mdp_stream, **params)
-    fast = replay("fast", 20, 4, mdp_stream, lam=0.0, **params)
-    assert np.array_equal(fast, q), "Fast Q(0) must be Q-learning exactly"
+def test_the_fast_kernel_with_a_vanishing_lambda_is_q_learning(mdp_stream, gamma):
+    """The Fast Q(lambda) kernel itself (qlambda.learners.fast through loop.kernels, not the
+    registry, which runs Fast Q(0) as Q-learning) at gamma lambda = 1e-100: every trace is
+    1e-100 of the current SAP's, so its Q-table is Q-learning's to rounding (its B + A Delta
+    with A ~ 1/phi is not bit for bit)."""
+    assert TINY_GAMMA_LAMBDA > NEGLIGIBLE_GAMMA_LAMBDA
+    params = options_of("fast", gamma=gamma, lam=TINY_GAMMA_LAMBDA / gamma, alpha0=0.3,
+                        beta=0.4)
+    state = fast.new_state(20, 4, replacing=False, **params)
+    loop.kernels(fast).replay(state, *mdp_stream)
+    fast.settle(*state)
+    q = replay("q", 20, 4, mdp_stream, gamma=gamma, alpha0=0.3, beta=0.4)
+    err = relative_error(state[0].reshape(20, 4), q)
+    assert err <= 1e-12, f"the Fast kernel at gamma lambda = 1e-100 differs from Q-learning " \
+                         f"by {err:.2e} (relative)"
+    assert np.abs(q).max() > 0.1, "nothing was learnt"
 
 
-def test_fast_lambda_zero_run_is_the_q_learning_run():
+def test_fast_q0_is_run_as_q_learning():
+    """The registry's rule (the paper's: if gamma lambda = 0, use Q-learning): Fast Q(0) runs
+    the Q-learning kernel, so its runs are Q-learning's, bit for bit. This is the registry's
+    mapping, not the Fast kernel (see the test above)."""
+    assert qlambda.make_learner("fast", 4, 4, gamma=0.99, lam=0.0).kernel is \
+        qlambda.make_learner("q", 4, 4, gamma=0.99).kernel
     maze = qlambda.generate_maze(0, size=12, seed=5)
     q = qlambda.run_one(maze, "q", 0.0, 0.0, 50_000, seed=4).to_dict()
-    fast = qlambda.run_one(maze, "fast", 0.0, 0.0, 50_000, seed=4).to_dict()
+    fast0 = qlambda.run_one(maze, "fast", 0.0, 0.0, 50_000, seed=4).to_dict()
     for key in ("curve", "total_performance", "final_performance", "goals", "updates"):
-        assert fast[key] == q[key], f"Fast Q(0) and Q-learning runs differ in {key}"
+        assert fast0[key] == q[key], f"Fast Q(0) and Q-learning runs differ in {key}"
+
+
+# --- each SAP's own learning rate (beta > 0) ---------------------------------------------
+
+
+@numba.njit
+def dense_own_rate(n_states, n_actions, states, actions, rewards, next_states, terminals,
+                   gamma, lam, alpha0, beta, replacing):
+    """Dense Q(lambda) in Peng & Williams' order with each SAP's own rate: every trace decays
+    and every traced SAP moves by e_t times its trace at the rate of its latest occurrence
+    (alpha_k = alpha0 / k^beta, k its occurrences so far); then the current SAP takes its
+    one-step error at its new rate. Written from the paper's equations, sharing no code with
+    qlambda's learners."""
+    n = n_states * n_actions
+    q = np.zeros(n)
+    trace = np.zeros(n)
+    rate = np.full(n, alpha0)
+    visits = np.zeros(n, np.int64)
+    for t in range(states.shape[0]):
+        s, a, s_next = states[t], actions[t], next_states[t]
+        sa = s * n_actions + a
+        v_next, v = q[s_next * n_actions], q[s * n_actions]
+        for b in range(1, n_actions):
+            v_next = max(v_next, q[s_next * n_actions + b])
+            v = max(v, q[s * n_actions + b])
+        target = rewards[t] if terminals[t] else rewards[t] + gamma * v_next
+        e_prime = target - q[sa]
+        e = target - v
+        for i in range(n):
+            trace[i] *= gamma * lam
+            q[i] += rate[i] * e * trace[i]
+        visits[sa] += 1
+        rate[sa] = alpha0 / visits[sa] ** beta
+        q[sa] += rate[sa] * e_prime
+        if replacing:
+            for b in range(n_actions):
+                trace[s * n_actions + b] = 0.0
+            trace[sa] = 1.0
+        else:
+            trace[sa] += 1.0
+        if terminals[t]:
+            trace[:] = 0.0
+    return q.reshape(n_states, n_actions)
+
+
+OWN_RATE = {"pw (own rate)": ("pw", dict(pw_rate="own")), "fast": ("fast", {}),
+            "fast (sweep)": ("fast", dict(rescale="sweep"))}
+TABLE1_BETAS = ((0.7, 0.1), (0.9, 0.2), (0.95, 0.3), (0.99, 0.4))  # (lambda, its paper beta)
+
+
+@pytest.mark.parametrize("trace", TRACES)
+@pytest.mark.parametrize("lam, beta", TABLE1_BETAS)
+def test_pw_own_rate_and_fast_equal_dense_own_rate_q_lambda(mdp_stream, lam, beta, trace):
+    """PW's pw_rate="own" is Fast Q(lambda)'s rule: with beta > 0 and no cutoff, PW, Fast (both
+    rescales) and the dense own-rate Q(lambda) agree; PW's printed rule (the current SAP's
+    rate for every trace) is the dense current-rate learner (naive) instead."""
+    params = dict(gamma=0.99, lam=lam, beta=beta, alpha0=1.0, trace=trace, **NO_CUTOFF)
+    dense = dense_own_rate(20, 4, *mdp_stream, 0.99, lam, 1.0, beta, trace == "replacing")
+    for label, (name, options) in OWN_RATE.items():
+        err = relative_error(replay(name, 20, 4, mdp_stream, **params, **options), dense)
+        assert err <= TOLERANCE, f"{label} differs from dense own-rate Q(lambda) by {err:.2e}"
+    current = replay("pw", 20, 4, mdp_stream, pw_rate="current", **params)
+    naive = replay("naive", 20, 4, mdp_stream, **params)
+    assert relative_error(current, naive) <= TOLERANCE, "PW's printed rate != dense naive"
+    assert relative_error(naive, dense) > 1e-6, \
+        "the two rates should differ at beta > 0 (else this test cannot tell them apart)"
+
+
+LONG_STEPS = 1_000_000
+
+
+@pytest.fixture(scope="module")
+def long_maze_walk():
+    maze = qlambda.generate_maze(0, size=8, blocked=0.2, seed=3)
+    return maze, random_walk(maze, steps=LONG_STEPS, seed=5)
+
+
+@pytest.mark.parametrize("lam, beta", TABLE1_BETAS)
+def test_a_million_steps_at_table1_settings_stay_exact(long_maze_walk, lam, beta):
+    """Table 1's settings over 10^6 steps of a small maze's walk (~3,000 trials): gamma 0.99,
+    alpha0 = 1, the paper's beta for lambda, and Fast Q(lambda)'s defaults (rescale_threshold
+    1e-6, trace_floor 1e-12: traces below it dropped), against the dense own-rate Q(lambda)
+    without any cutoff; PW (own rate) with cutoff 0 too."""
+    maze, walk = long_maze_walk
+    assert walk[0].size >= 10**6 and walk[4].sum() > 1000, "the walk should span many trials"
+    dense = dense_own_rate(maze.n_states, 4, *walk, 0.99, lam, 1.0, beta, False)
+    params = dict(gamma=0.99, lam=lam, beta=beta, alpha0=1.0)
+    fast_default = replay("fast", maze.n_states, 4, walk, **params)
+    err = relative_error(fast_default, dense)
+    assert err <= 1e-10, f"Fast Q(lambda) at its defaults drifted {err:.2e} from dense " \
+                         f"own-rate Q(lambda) over {LONG_STEPS:,} steps"
+    pw = replay("pw", maze.n_states, 4, walk, cutoff=0.0, pw_rate="own", **params)
+    err = relative_error(pw, dense)
+    assert err <= TOLERANCE, f"PW (own rate, cutoff 0) differs by {err:.2e} over 10^6 steps"
 
 
 @pytest.mark.parametrize("name, rescale", [("q", "lazy"), ("pw", "lazy"), ("fast", "lazy"),

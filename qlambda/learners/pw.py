@@ -5,8 +5,12 @@ least the cutoff epsilon), so a step costs |H| + 1 updates, which grows toward
 log(epsilon) / log(gamma lambda).
 
 The learning rate: as printed, the rate of the *current* SAP, alpha_k(s_t, a_t), is applied
-to every traced SAP (rate="current"); rate="own" applies each SAP's own alpha_k(s, a), as
-Fast Q(lambda) does (NOTES.md, trap 2). With beta = 0 the two are the same.
+to every traced SAP (rate="current"); rate="own" applies each SAP's own rate, by Fast
+Q(lambda)'s rule (NOTES.md, trap 2): a traced SAP's share of e_t is taken at the rate of its
+latest occurrence before step t, so the revisited SAP (s_t, a_t) gets alpha_{k-1} on its old
+trace's share of e_t (Fast's GU line 6, a Local Update with the stored alpha_{k-1} l'), and
+its new alpha_k only from line 3 on (GU line 7, and every later step). With beta = 0 the two
+rates are the same.
 """
 
 
@@ -52,7 +56,6 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     current = s * n_actions + a
     I[current, I_VISITS] += 1
     alpha = learning_rate(G[G_ALPHA0], G[G_BETA], I[current, I_VISITS])
-    F[current, F_ALPHA] = alpha
     own_rate = C[C_OWN_RATE] != 0
     # PW line 1: e'_t = r_t + gamma V(s_{t+1}) - Q(s_t, a_t); e_t = r_t + gamma V(s_{t+1}) - V(s_t)
     target = r if terminal else r + G[G_GAMMA] * max_value(Q, s_next, n_actions)
@@ -72,8 +75,10 @@ def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
             history_remove(H, node)  # visited(s, a) <- 0
         touched += 1
         node = following
-    # PW line 3: Q(s_t, a_t) += alpha_k(s_t, a_t) e'_t
+    # PW line 3: Q(s_t, a_t) += alpha_k(s_t, a_t) e'_t; from here on (s_t, a_t)'s own rate
+    # is alpha_k (rate="own": line 2 gave its old trace alpha_{k-1}, as Fast Q(lambda) does)
     Q[current] += alpha * e_prime
+    F[current, F_ALPHA] = alpha
     # PW line 4: l(s_t, a_t) += 1 (accumulating); replacing: l(s_t, .) <- 0, l(s_t, a_t) <- 1
     if C[C_REPLACING]:
         for b in range(n_actions):
