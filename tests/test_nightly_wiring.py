@@ -16,6 +16,7 @@ import json
 import os
 import re
 import secrets
+import shlex
 import shutil
 import signal
 import subprocess
@@ -65,9 +66,12 @@ class Stack:
         self.work.mkdir()
         self.bin = root / "bin"  # `python` and `ray` of this interpreter, first on PATH
         self.bin.mkdir()
-        (self.bin / "python").symlink_to(sys.executable)
-        ray = Path(sys.executable).with_name("ray")
-        (self.bin / "ray").symlink_to(ray if ray.exists() else shutil.which("ray"))
+        # Scripts that exec this interpreter, not links to it: a venv's python started
+        # through a link outside the venv finds no pyvenv.cfg and loses the venv's packages.
+        # `ray` is this interpreter's ray, whether or not its script is on PATH.
+        here = shlex.quote(sys.executable)
+        write_script(self.bin / "python", f'exec {here} "$@"')
+        write_script(self.bin / "ray", f'exec {here} -m ray.scripts.scripts "$@"')
         self.ports = {name: free_port() for name in (
             "pg", "mlflow", "gcs", "dashboard", "client", "head_agent", "worker_agent")}
         self.services: list[Service] = []
@@ -105,6 +109,11 @@ class Stack:
     def stop(self) -> None:
         for service in reversed(self.services):
             service.stop()
+
+
+def write_script(path: Path, command: str) -> None:
+    path.write_text(f"#!/bin/sh\n{command}\n")
+    path.chmod(0o755)
 
 
 def localized_healthcheck(service: dict, url: str) -> list[str]:
