@@ -102,9 +102,14 @@ def is_cached(dispatcher) -> bool:
 def compile_lock(on_wait: Callable[[str], None] | None = None):
     """One compiling process at a time per source version: an exclusive lock on a file in
     its folder. The holder's pid is in the file, for the message of a process that waits."""
-    here = folder()
-    here.mkdir(parents=True, exist_ok=True)
-    with open(here / "compile.lock", "a+") as handle:
+    try:
+        here = folder()
+        here.mkdir(parents=True, exist_ok=True)
+        handle = open(here / "compile.lock", "a+")
+    except OSError:  # an unwritable cache: numba caches elsewhere or not at all, unlocked
+        yield
+        return
+    with handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -144,7 +149,7 @@ def configure() -> None:
         caching.CacheImpl._locator_classes.insert(0, PackageLocator)
     try:
         prune(folder())
-    except OSError:  # an unwritable cache root: numba then compiles without caching
+    except OSError:  # an unwritable root: numba falls back to its own cache locations
         pass
 
 

@@ -211,10 +211,9 @@ def test_step_api_replay_and_whole_run_kernel_give_the_same_bits(name, options, 
     replayed = make_learner(name, maze.n_states, maze.n_actions, **params)
     replayed.replay(*experience)
 
-    # (not the step API's count: its update() Local-Updates s again after the prepare that
-    # chose the action, and Fast Q(lambda) counts those Local Updates a second time)
-    assert whole.updates == replayed.updates, (
-        f"{label}: update counts differ: whole run {whole.updates}, replay {replayed.updates}")
+    counts = {"whole-run kernel": whole.updates, "step API": stepped.updates,
+              "replay": replayed.updates}
+    assert len(set(counts.values())) == 1, f"{label}: update counts differ: {counts}"
     tables = {"whole-run kernel": whole.q_table(), "step API": stepped.q_table(),
               "replay": replayed.q_table()}
     assert np.abs(tables["step API"]).max() > 0, f"{label}: nothing learnt"

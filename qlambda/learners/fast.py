@@ -231,13 +231,15 @@ def prepare(Q, F, I, H, G, C, s):
     """Local Update every action of s into Q: before an action is selected there, or V(s)
     is read.
 
-    The state the last Global Update led to is already in Q (carry_four), so nothing is done
-    there; its Local Updates were performed and counted in that update.
+    The state the last Global Update led to is already in Q (carry_four), and so is the
+    state of the last prepare, so nothing is done there; their Local Updates were performed
+    and counted once.
     """
     if s == C[C_SYNCED]:
         return
     evaluate_state(Q, F, I, G, C, s)
     C[C_UPDATES] += C[C_ACTIONS]
+    C[C_SYNCED] = s  # current until the next update: a second prepare(s) does nothing
 
 
 @inlined
