@@ -14,6 +14,8 @@ defaults:
 preset: custom           # name recorded on every run (tag qlambda.preset); presets set it
 seeds: [0]               # run seeds (exploration); each seed is one run per maze x system
 rerun: false             # true: run every grid point even if a FINISHED run with its key exists
+rerun_timings: false     # true: the report re-times, in its own process, every run in the table whose
+                         # CPU time another code version or host measured (reused runs), for claims 1-4
 dry_run: false           # true: print the runs it would start and skip, start none
 max_retries: 2           # a run that raises (or whose worker dies) is retried this often, then FAILED
 max_runs: 10000          # grids larger than this need confirm=true (guards against typos like seeds=range(100000))

@@ -297,7 +297,7 @@ def _core_default(option: str) -> Any:
 
 # --- the sections ------------------------------------------------------------------------
 TOP_KEYS = ("maze", "systems", "run", "tracking", "cluster", "preset", "seeds", "rerun",
-            "dry_run", "max_retries", "max_runs", "confirm", "report", "debug")
+            "rerun_timings", "dry_run", "max_retries", "max_runs", "confirm", "report", "debug")
 MAZE_KEYS = ("size", "blocked", "seed", "count", "start", "goal")
 SYSTEM_KEYS = ("baseline", "algorithms", "lambdas", "betas", "pairing", "extra", "trace",
                "cutoff", "rescale_threshold", "trace_floor", "pw_rate", "alpha0")
@@ -325,6 +325,8 @@ def parse_sweep(config: Mapping[str, Any]) -> Sweep:
         raise UserError(f"the grid has {n_runs} runs, more than max_runs={max_runs}; "
                         "pass confirm=true to run it anyway")
     specs = _expand(mazes, systems, run, seeds)
+    if "rerun_timings" in config:  # read by the report (jobs.table1) from the recorded config
+        top.bool("rerun_timings")
     sweep = Sweep(
         preset=top.str("preset"), specs=specs,
         tracking=_tracking(_Section(top.raw("tracking"), "tracking", TRACKING_KEYS)),
