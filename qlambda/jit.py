@@ -9,6 +9,10 @@ same in a whole-run kernel and when the step API calls it from Python.
   and a kernel's compile does not retype the helper's body: numba's own
   ``inline="always"`` inlines at its IR level, retyping every inlined body in every
   caller, which made one kernel take minutes to compile (docs/performance.md).
+- ``small_inlined``: a few lines that every step runs (the action selection, its random
+  numbers, V(s), alpha_k, Q-learning's update): inlined at numba's IR level after all,
+  which measured about 1 ns a step faster than LLVM's inlining of the same code
+  (docs/performance.md) and, for so little code, costs no compile time to speak of.
 - ``compiled``: a function called rarely (a trial end, a settle): a real call.
 - ``kernel``: an entry point called from Python that allocates nothing, so it runs without
   numba's reference counting (``_nrt=False``).
@@ -21,6 +25,7 @@ from numba import njit
 from numba.core import errors
 
 inlined = njit(cache=True, error_model="numpy", forceinline=True)
+small_inlined = njit(cache=True, error_model="numpy", inline="always")
 compiled = njit(cache=True, error_model="numpy")
 kernel = njit(cache=True, error_model="numpy", _nrt=False)
 

@@ -17,14 +17,14 @@ from typing import NamedTuple
 import numpy as np
 
 from . import rng
-from .jit import compiled, inlined, kernel
+from .jit import compiled, kernel, small_inlined
 
 # The 24 orders of four actions: taking the first maximum in a uniformly drawn order breaks
 # ties uniformly at random in one pass (counting ties first made selection twice as slow).
 ORDERS_OF_FOUR = np.array(list(itertools.permutations(range(4))), dtype=np.int64)
 
 
-@inlined
+@small_inlined
 def greedy_action(Q, s, n_actions, u):
     """argmax_a Q(s, a), ties broken uniformly at random by u, a uniform number in [0, 1).
 
@@ -63,7 +63,7 @@ def greedy_action(Q, s, n_actions, u):
     return arg
 
 
-@inlined
+@small_inlined
 def max_random_action(Q, s, n_actions, p_max, state_rng):
     """Greedy with probability P_max, else a uniformly random action (two draws a step)."""
     explore = rng.uniform(state_rng) >= p_max

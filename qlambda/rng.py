@@ -6,7 +6,7 @@ numba's ``np.random`` is one hidden state per thread; a run that owns its genera
 
 import numpy as np
 
-from .jit import inlined
+from .jit import small_inlined
 
 _MASK64 = (1 << 64) - 1
 _TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53: 53 random bits -> [0, 1)
@@ -25,12 +25,12 @@ def make_rng(seed: int) -> np.ndarray:
     return np.array(words, dtype=np.uint64)
 
 
-@inlined
+@small_inlined
 def _rotl(x, k):
     return (x << np.uint64(k)) | (x >> np.uint64(64 - k))
 
 
-@inlined
+@small_inlined
 def next_u64(state):
     s0, s1, s2, s3 = state[0], state[1], state[2], state[3]
     result = _rotl(s1 * np.uint64(5), 7) * np.uint64(9)
@@ -45,13 +45,13 @@ def next_u64(state):
     return result
 
 
-@inlined
+@small_inlined
 def uniform(state):
     """A float in [0, 1)."""
     return np.float64(next_u64(state) >> np.uint64(11)) * _TO_UNIT
 
 
-@inlined
+@small_inlined
 def randint(state, n):
     """An int in [0, n)."""
     return np.int64(uniform(state) * n)

@@ -19,7 +19,7 @@ H is doubly linked, so insert and delete are O(1) and no SAP is listed twice.
 
 import numpy as np
 
-from ..jit import compiled, inlined
+from ..jit import compiled, small_inlined
 
 C_ACTIONS, C_UPDATES = 0, 1  # every learner's C starts with these
 H_NEXT, H_PREV, H_MEMBER = 0, 1, 2
@@ -40,7 +40,7 @@ def new_state(n_states, n_actions, *, float_fields, int_fields, floats, ints=())
     )
 
 
-@inlined
+@small_inlined
 def learning_rate(alpha0, beta, k):
     """alpha_k = alpha0 / k**beta for the k-th occurrence of a SAP."""
     if beta == 0.0:
@@ -48,7 +48,7 @@ def learning_rate(alpha0, beta, k):
     return alpha0 / k**beta
 
 
-@inlined
+@small_inlined
 def max_value(Q, s, n_actions):
     """V(s) = max_a Q(s, a)."""
     base = s * n_actions
@@ -59,7 +59,7 @@ def max_value(Q, s, n_actions):
     return v
 
 
-@inlined
+@small_inlined
 def history_insert(H, node):
     head = H.shape[1] - 1
     first = H[H_NEXT, head]
@@ -70,7 +70,7 @@ def history_insert(H, node):
     H[H_MEMBER, node] = 1
 
 
-@inlined
+@small_inlined
 def history_remove(H, node):
     H[H_NEXT, H[H_PREV, node]] = H[H_NEXT, node]
     H[H_PREV, H[H_NEXT, node]] = H[H_PREV, node]

@@ -1,7 +1,7 @@
 """One-step Q-learning (Watkins): Q(s_t, a_t) += alpha_k e'_t."""
 
 
-from ..jit import compiled, inlined
+from ..jit import compiled, small_inlined
 from .common import C_ACTIONS, C_UPDATES, learning_rate, max_value
 from .common import new_state as _layout
 
@@ -14,12 +14,12 @@ def new_state(n_states, n_actions, *, gamma, alpha0, beta, **_):
                    floats=[gamma, alpha0, beta])
 
 
-@inlined
+@small_inlined
 def prepare(Q, F, I, H, G, C, s):
     """Nothing is postponed, so Q(s, .) is always current."""
 
 
-@inlined
+@small_inlined
 def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
     n_actions = C[C_ACTIONS]
     node = s * n_actions + a
