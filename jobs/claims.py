@@ -1,28 +1,106 @@
-"""The paper's seven claims about Table 1, each checked against our rows: PASS, FAIL or N/A.
+"""The paper's seven claims about Table 1, each decided by a stated test: PASS, FAIL,
+INCONCLUSIVE or N/A.
 
-A claim is N/A (never PASS) when the systems it speaks of are not in the sweep. Every
-check compares means over the runs of Table 1 (``jobs.stats.Row``); the evidence line
-gives the numbers so a reader can judge a verdict without rerunning anything.
+The paper's words (Sect. 4, Results): "larger values of λ increase performance much faster
+than smaller values, although the final performances are best for standard Q-learning and
+Q(.95). [...] fast Q(λ) is not much more time-consuming than standard Q-learning, whereas
+PW's Q(λ) consumes a lot of CPU time for large λ. [...] Q(.95) led to the largest cumulative
+reward [...] for this best value λ = .95, fast Q(λ) was more than four times faster than
+PW's Q(λ)", and "results with PW's Q(λ) are very similar".
+
+How every claim is decided:
+
+- Runs are paired by maze and seed, a maze's seeds averaged: the maze is the unit
+  (``jobs.stats``), and a claim needs MIN_MAZES mazes with runs of every row it compares;
+  with fewer it is INCONCLUSIVE and says so, never PASS.
+- Each comparison (a "part": one λ, one pair of rows) has a statistic and its 95% interval:
+  CPU ratios are geometric means of per-maze ratios with a bootstrap interval (mazes
+  resampled jointly for the rows compared), performance ratios are ratios of means with a
+  bootstrap interval, differences of performance have paired t intervals
+  (``scipy.stats.ttest_1samp`` / ``ttest_rel``).
+- A part PASSes when its whole interval is on the claim's side of its bar, FAILs when its
+  whole interval is on the other side, and is INCONCLUSIVE when the interval straddles the
+  bar. A claim about every λ PASSes only if every part does (an intersection-union test:
+  no correction needed for PASS), FAILs if any part FAILs, and is otherwise INCONCLUSIVE.
+- A claim is N/A when the systems it speaks of are not in the sweep.
+
+Every bar and margin is below, with its reason, fixed before any data was looked at; a
+claim that FAILs on our data is reported as failing, never re-tuned.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
 
+import numpy as np
+
+from jobs import schema, stats
 from jobs.paper import load_table
-from jobs.stats import Row, pooled_std
+from jobs.stats import (
+    CONFIDENCE,
+    Row,
+    geometric_ratio,
+    holm,
+    log_or_nan,
+    paired_by_maze,
+    ratio_of_means,
+    t_interval,
+    t_pvalue,
+)
 from jobs.tables import format_quantity
 
-PASS, FAIL, NA = "PASS", "FAIL", "N/A"
+PASS, FAIL, INCONCLUSIVE, NA = "PASS", "FAIL", "INCONCLUSIVE", "N/A"
+VERDICTS = (PASS, FAIL, INCONCLUSIVE, NA)
 
-FAST_CPU_SPREAD = 1.3  # claim 1: max/min of Fast Q(λ)'s CPU time across λ
-FAST_OVER_PW = 4.0  # claim 3: PW's time over Fast's at λ = 0.95 must exceed this
-FAST_OVER_Q = 2.0  # claim 4: Fast's time over Q-learning's must not exceed this
-HIGH_LAMBDA = 0.9  # claim 5: Q(λ) with λ at least this beats Q-learning in total
-OPTIMUM_SHARE = 0.95  # claim 7: the best systems' final >= this share of the optimum
-BEST_SYSTEMS = ("Q-learning", "Fast Q(0.95)", "PW Q(0.95)")  # the paper's best finals
+# --- the bars and margins, each with its reason ------------------------------------------
+ALPHA = 0.05  # the error rate of every test: the 95% intervals shown beside each verdict
+assert math.isclose(1 - ALPHA, CONFIDENCE), "the claims' α and the intervals' level disagree"
+MIN_MAZES = stats.MIN_MAZES  # fewer mazes with paired runs (5): INCONCLUSIVE. A t interval
+# of 4 mazes is ±3.2 standard errors wide, a bootstrap of 4 has 35 distinct resamples.
+FAST_CPU_SPREAD = 1.3  # claim 1, "about the same for every λ": Fast Q(λ)'s slowest λ within
+# 30% of its fastest. The paper gives no Fast time but λ = 0.95's; its PW times, which it
+# calls growing, rise 1.77x from λ = 0.5 to 0.9 and 2.9x over all λ.
+PW_GROWTH = 1.0  # claim 2, "grows with λ": each larger λ slower than the next smaller one
+FAST_OVER_PW = 4.0  # claim 3: "more than four times faster" at λ = 0.95, the paper's number
+PAPER_FAST_OVER_Q = 610.0 / 390.0  # claim 4, "not much more time-consuming": Fast Q(0.95)'s
+# 610 s over Q-learning's 390 s, the paper's only legible pair (1.56). "Little more" is taken
+# to mean: no more than the paper's own ratio, what its authors called not much more. It
+# applies to every λ, as claim 1 says Fast Q(λ)'s time does not depend on λ.
+MUCH_FASTER = 1.5  # claim 5, "much faster": a λ >= 0.9 row's total performance at least
+# 1.5x Q-learning's (the paper's are 1.8-2.2x; 1.5 is half of the way from equal to 2x).
+HIGH_LAMBDA = 0.9  # claim 5: "larger values of λ" are λ >= 0.9, the paper's large ones
+SMALL_LAMBDA = 0.5  # claim 5: the smaller λ the large ones are compared with (Figure 4A)
+ABOVE_SMALL = (0.9, 0.95)  # claim 5: the large λ whose totals must exceed λ = 0.5's. Not
+# 0.99: the paper's own Table 1 puts Q(0.99) below Q(0.5) (8.3M, 8.2M against 8.9M), so its
+# words cannot mean every λ >= 0.9; 0.99 against 0.5 is reported, not tested.
+EQUIVALENCE_MARGIN = 0.05  # claim 6, "about equally well": Fast and PW totals equivalent
+# within ±5% of their mean total (TOST). The paper's Fast/PW gaps are at most 2.2%
+# (9.2M/9.4M), its neighbouring λ rows differ by 6% or more (9.2M, 9.8M): a margin between.
+BEST_SYSTEMS = ("Q-learning", "Fast Q(0.95)")  # claim 7: "best for standard Q-learning and
+# Q(.95)"; Q(.95) is Fast's (Figure 4A is Fast Q(λ); its 41.5K ties Q-learning's, the
+# table's two largest finals; PW Q(0.95)'s ~41.2K is not a best even in the paper)
+FINAL_MARGIN_SHARE = 0.025  # claim 7: a best system is shown best when no row beats it by
+# more than 2.5% of the optimum (~1.0K of ~41.6K): one goal (1,001 reward) in the final
+# window, the unit the final performance is counted in.
+OPTIMUM_SHARE = 0.95  # not a test: the reference line "95% of the optimum" in perf_by_lambda
+LAMBDA_BEST = 0.95  # the paper's best λ (claims 3 and 5)
+
+
+@dataclass(frozen=True)
+class Part:
+    """One comparison inside a claim: its statistic, the 95% interval, and its verdict."""
+
+    label: str  # "Fast Q(0.9) / Q-learning"
+    statistic: float
+    low: float
+    high: float
+    verdict: str
+    n_mazes: int
+    detail: str = ""  # the bar, p-values, or why there is no test
+    decides: bool = True  # False: reported beside the claim, not part of its verdict
+    slack: float = math.nan  # how far the interval is from the bar, on the claim's side
 
 
 @dataclass(frozen=True)
@@ -30,13 +108,26 @@ class Claim:
     number: int
     statement: str  # the paper's claim in its words
     test: str  # what we check
-    verdict: str  # PASS, FAIL or N/A
-    evidence: str  # the numbers behind the verdict, or why it is N/A
+    verdict: str  # PASS, FAIL, INCONCLUSIVE or N/A
+    evidence: str  # the numbers behind the verdict, or why it is N/A / INCONCLUSIVE
     figures: tuple[str, ...] = field(default=())  # names of the report's figures to look at
+    statistic: float = math.nan  # the deciding part's statistic and 95% interval
+    low: float = math.nan
+    high: float = math.nan
+    parts: tuple[Part, ...] = ()
+    kind: str = "ratio"  # what the statistic is: a "ratio", a "difference" or a "share"
+    context: str = ""  # what the evidence says before its comparisons
 
     @property
     def failed(self) -> bool:
         return self.verdict == FAIL
+
+    @property
+    def headline(self) -> str:
+        """``1.21 [1.15, 1.30]``: the deciding statistic and its interval ("–": none)."""
+        if math.isnan(self.statistic):
+            return "–"
+        return interval_text(self.statistic, self.low, self.high, FORMATS[self.kind])
 
 
 def canonical(rows: Sequence[Row]) -> list[Row]:
@@ -62,131 +153,348 @@ def _row(rows: Sequence[Row], system: str) -> Row | None:
     return next((r for r in canonical(rows) if r.base_system == system), None)
 
 
-def _usable(row: Row | None, metric: str) -> bool:
-    return row is not None and not math.isnan(getattr(row, metric).mean)
+def _has(row: Row | None, metric: str) -> bool:
+    return row is not None and bool(row.samples.get(metric))
 
 
-def _verdict(ok: bool) -> str:
-    return PASS if ok else FAIL
+# --- formatting -------------------------------------------------------------------------
 
 
-def _fmt_cpu(row: Row) -> str:
-    return f"{row.system} {row.cpu.mean:.3g} s"
+def _RATIO(x: float) -> str:  # noqa: N802 - a formatter, named like a constant
+    return "–" if math.isnan(x) else f"{x:.2f}"
+
+
+def _DIFF(x: float) -> str:  # noqa: N802
+    if math.isnan(x):
+        return "–"
+    if abs(x) < 1e3:
+        return f"{x:+.0f}".replace("-0", "0").replace("+0", "0")
+    return ("+" if x > 0 else "") + format_quantity(x)
+
+
+def _PERCENT(x: float) -> str:  # noqa: N802
+    return "–" if math.isnan(x) else f"{x:+.1%}"
+
+
+FORMATS = {"ratio": _RATIO, "difference": _DIFF, "share": _PERCENT}
+
+
+def interval_text(statistic: float, low: float, high: float, fmt: Callable = _RATIO) -> str:
+    if math.isnan(low) or math.isnan(high):
+        return fmt(statistic)
+    return f"{fmt(statistic)} [{fmt(low)}, {fmt(high)}]"
+
+
+def _part_text(part: Part, fmt: Callable) -> str:
+    mark = part.verdict if part.decides else "reported"
+    if math.isnan(part.statistic):
+        return f"{part.label}: {mark} ({part.detail})"
+    body = f"{part.label} {interval_text(part.statistic, part.low, part.high, fmt)}"
+    tail = f"; {part.detail}" if part.detail else ""
+    return f"{body} {mark} ({part.n_mazes} mazes{tail})"
+
+
+# --- verdicts -------------------------------------------------------------------------------
+
+
+def too_few(label: str, n: int, what: str) -> Part:
+    """A comparison without enough paired runs: INCONCLUSIVE, with the reason."""
+    return Part(label, math.nan, math.nan, math.nan, INCONCLUSIVE, n,
+                f"only {n} maze(s) with paired runs of {what}; a test needs {MIN_MAZES}")
+
+
+def at_least(low: float, high: float, bar: float, strict: bool = False) -> tuple[str, float]:
+    """The statistic must be above ``bar`` (``strict``: more than): PASS if the whole
+    interval is, FAIL if none of it is, INCONCLUSIVE between; and the slack."""
+    if math.isnan(low) or math.isnan(high):
+        return INCONCLUSIVE, math.nan
+    passed = low > bar if strict else low >= bar
+    failed = high <= bar if strict else high < bar
+    return (PASS if passed else FAIL if failed else INCONCLUSIVE), low - bar
+
+
+def at_most(low: float, high: float, bar: float) -> tuple[str, float]:
+    """The statistic must be at most ``bar``."""
+    if math.isnan(low) or math.isnan(high):
+        return INCONCLUSIVE, math.nan
+    return (PASS if high <= bar else FAIL if low > bar else INCONCLUSIVE), bar - high
+
+
+def combine(parts: Sequence[Part]) -> tuple[str, Part | None]:
+    """Every deciding part PASSes: PASS; one FAILs: FAIL; else INCONCLUSIVE. And the part
+    that decided: the first FAIL, else the first INCONCLUSIVE, else the one nearest its bar."""
+    deciding = [p for p in parts if p.decides]
+    if not deciding:
+        return INCONCLUSIVE, None
+    for verdict in (FAIL, INCONCLUSIVE):
+        hit = next((p for p in deciding if p.verdict == verdict), None)
+        if hit is not None:
+            return verdict, hit
+    return PASS, min(deciding, key=lambda p: math.inf if math.isnan(p.slack) else p.slack)
+
+
+def decide(number: int, statement: str, test: str, parts: Sequence[Part],
+           figures: tuple[str, ...], kind: str = "ratio", prefix: str = "") -> Claim:
+    """The claim from its parts: the verdict (``combine``), the evidence (``prefix``, then
+    every part, or one line when no part had enough mazes) and the deciding statistic."""
+    verdict, head = combine(parts)
+    untested = {p.n_mazes for p in parts if math.isnan(p.statistic) and p.n_mazes < MIN_MAZES}
+    if len(parts) > 1 and len(untested) == 1 and all(math.isnan(p.statistic) for p in parts):
+        body = (f"only {untested.pop()} maze(s) with paired runs of the rows compared "
+                f"({', '.join(p.label for p in parts)}); a test needs {MIN_MAZES}")
+    else:
+        body = "; ".join(_part_text(p, FORMATS[kind]) for p in parts)
+    context = prefix.strip()
+    return Claim(number, statement, test, verdict, f"{context} {body}" if context else body,
+                 figures, head.statistic if head else math.nan,
+                 head.low if head else math.nan, head.high if head else math.nan,
+                 tuple(parts), kind, context)
+
+
+def not_applicable(number: int, statement: str, test: str, why: str,
+                   figures: tuple[str, ...]) -> Claim:
+    return Claim(number, statement, test, NA, why, figures)
+
+
+# --- the statistics of one comparison ------------------------------------------------------
+
+
+def cpu_ratio(label: str, num: Row, den: Row, bar: float,
+              rule: Callable[[float, float, float], tuple[str, float]], detail: str) -> Part:
+    """The geometric mean over mazes of num's CPU time over den's (paired by maze and seed),
+    with its bootstrap interval, judged by ``rule`` against ``bar``."""
+    ratio = geometric_ratio(num.paired(schema.M_CPU), den.paired(schema.M_CPU))
+    if ratio.n < MIN_MAZES:
+        return too_few(label, ratio.n, f"{num.system} and {den.system} timed here")
+    verdict, slack = rule(ratio.low, ratio.high, bar)
+    return Part(label, ratio.value, ratio.low, ratio.high, verdict, ratio.n, detail,
+                slack=slack)
+
+
+def total_ratio(label: str, num: Row, den: Row, bar: float, strict: bool, detail: str,
+                decides: bool = True) -> Part:
+    """num's mean total performance over den's, paired by maze and seed, with its bootstrap
+    interval; it must be at least ``bar`` (``strict``: more than)."""
+    ratio = ratio_of_means(num.paired(schema.M_TOTAL), den.paired(schema.M_TOTAL))
+    if ratio.n < MIN_MAZES:
+        return replace(too_few(label, ratio.n, f"{num.system} and {den.system}"),
+                       decides=decides)
+    if math.isnan(ratio.value):
+        return Part(label, math.nan, math.nan, math.nan, INCONCLUSIVE, ratio.n,
+                    f"{den.system}'s mean total is not positive: a ratio means nothing",
+                    decides)
+    verdict, slack = at_least(ratio.low, ratio.high, bar, strict)
+    return Part(label, ratio.value, ratio.low, ratio.high, verdict, ratio.n, detail,
+                decides, slack)
+
+
+# --- claims 1-4: CPU time ------------------------------------------------------------------
+
+
+CPU_FIGURES = ("cpu_by_lambda", "fig4b")
+PERF_FIGURES = ("perf_by_lambda", "fig4a")
+
+
+def _cpu_rows(rows: Sequence[Row], algorithm: str) -> tuple[list[Row], list[Row], str]:
+    """The rows of ``algorithm`` (by λ) with CPU times timed here, those without (all their
+    runs timed elsewhere: in the sweep, not absent), and a note naming the latter."""
+    present = _by_algorithm(rows, algorithm)
+    timed = [r for r in present if _has(r, schema.M_CPU)]
+    untimed = [r for r in present if r not in timed]
+    note = (f"left out, no CPU time timed here: {', '.join(r.system for r in untimed)}."
+            if untimed else "")
+    return timed, present, note
+
+
+def _too_few_rows(label: str, what: str) -> Part:
+    return Part(label, math.nan, math.nan, math.nan, INCONCLUSIVE, 0,
+                f"{what} with CPU times timed here: nothing to compare")
 
 
 def claim_fast_flat(rows: Sequence[Row]) -> Claim:
     statement = "Fast Q(λ)'s CPU time is about the same for every λ."
-    test = f"max/min of Fast Q(λ)'s mean CPU time across λ ≤ {FAST_CPU_SPREAD}"
-    fast = [r for r in _by_algorithm(rows, "fast") if _usable(r, "cpu")]
-    if len(fast) < 2:
-        return Claim(1, statement, test, NA, "needs Fast Q(λ) at two or more λ > 0",
-                     ("cpu_by_lambda", "fig4b"))
-    times = [r.cpu.mean for r in fast]
-    spread = max(times) / min(times) if min(times) > 0 else math.inf
-    evidence = f"max/min = {spread:.2f} ({', '.join(_fmt_cpu(r) for r in fast)})"
-    return Claim(1, statement, test, _verdict(spread <= FAST_CPU_SPREAD), evidence,
-                 ("cpu_by_lambda", "fig4b"))
+    test = ("every pair of λ: the slower Fast Q(λ) over the faster, geometric mean of the "
+            "per-maze CPU ratios (runs timed here), 95% bootstrap interval ≤ "
+            f"{FAST_CPU_SPREAD:g}, i.e. max/min over λ ≤ {FAST_CPU_SPREAD:g}")
+    fast, present, note = _cpu_rows(rows, "fast")
+    if len(present) < 2:
+        return not_applicable(1, statement, test, "needs Fast Q(λ) at two or more λ > 0",
+                              CPU_FIGURES)
+    parts = []
+    for i, a in enumerate(fast):
+        for b in fast[i + 1:]:
+            x, y = paired_by_maze(a.paired(schema.M_CPU), b.paired(schema.M_CPU),
+                                  transform=log_or_nan)
+            slow, quick = (a, b) if x.size and x.mean() >= y.mean() else (b, a)
+            parts.append(cpu_ratio(f"{slow.system} / {quick.system}", slow, quick,
+                                   FAST_CPU_SPREAD, at_most, ""))
+    parts.sort(key=lambda p: -p.statistic if math.isfinite(p.statistic) else math.inf)
+    parts = parts or [_too_few_rows("Fast Q(λ) across λ", "fewer than two Fast Q(λ)")]
+    return decide(1, statement, test, parts, CPU_FIGURES, prefix=note)
 
 
 def claim_pw_grows(rows: Sequence[Row]) -> Claim:
     statement = "PW's CPU time grows with λ."
-    test = "PW Q(λ)'s mean CPU time increases from each λ to the next larger one"
-    pw = [r for r in _by_algorithm(rows, "pw") if _usable(r, "cpu")]
-    if len(pw) < 2:
-        return Claim(2, statement, test, NA, "needs PW Q(λ) at two or more λ",
-                     ("cpu_by_lambda", "fig4b", "fig2"))
-    rising = all(b.cpu.mean > a.cpu.mean for a, b in zip(pw, pw[1:], strict=False))
-    evidence = " < ".join(_fmt_cpu(r) for r in pw) if rising else ", ".join(
-        _fmt_cpu(r) for r in pw)
-    return Claim(2, statement, test, _verdict(rising), evidence, ("cpu_by_lambda", "fig4b", "fig2"))
+    test = ("each PW Q(λ) over the PW Q(λ) of the next smaller λ (of those timed here): "
+            f"geometric mean of the per-maze CPU ratios, 95% bootstrap interval > {PW_GROWTH:g}")
+    pw, present, note = _cpu_rows(rows, "pw")
+    if len(present) < 2:
+        return not_applicable(2, statement, test, "needs PW Q(λ) at two or more λ",
+                              CPU_FIGURES + ("fig2",))
+    parts = [cpu_ratio(f"{b.system} / {a.system}", b, a, PW_GROWTH,
+                       lambda lo, hi, bar: at_least(lo, hi, bar, strict=True), "")
+             for a, b in zip(pw, pw[1:], strict=False)]
+    parts = parts or [_too_few_rows("PW Q(λ) across λ", "fewer than two PW Q(λ)")]
+    return decide(2, statement, test, parts, CPU_FIGURES + ("fig2",), prefix=note)
 
 
 def claim_fast_beats_pw(rows: Sequence[Row]) -> Claim:
     statement = "For the best λ = 0.95, Fast Q(λ) is more than four times faster than PW."
-    test = f"PW Q(0.95) mean CPU / Fast Q(0.95) mean CPU > {FAST_OVER_PW:g}"
-    fast, pw = _row(rows, "Fast Q(0.95)"), _row(rows, "PW Q(0.95)")
-    if not (_usable(fast, "cpu") and _usable(pw, "cpu")):
-        return Claim(3, statement, test, NA, "needs both Fast Q(0.95) and PW Q(0.95)",
-                     ("cpu_by_lambda", "fig4b"))
-    ratio = pw.cpu.mean / fast.cpu.mean if fast.cpu.mean > 0 else math.inf
-    evidence = f"PW/Fast = {ratio:.2f} ({_fmt_cpu(pw)}, {_fmt_cpu(fast)})"
-    return Claim(3, statement, test, _verdict(ratio > FAST_OVER_PW), evidence,
-                 ("cpu_by_lambda", "fig4b"))
+    test = ("PW Q(0.95) over Fast Q(0.95): geometric mean of the per-maze CPU ratios, 95% "
+            f"bootstrap interval > {FAST_OVER_PW:g}")
+    fast, pw = _row(rows, f"Fast Q({LAMBDA_BEST:g})"), _row(rows, f"PW Q({LAMBDA_BEST:g})")
+    if fast is None or pw is None:
+        return not_applicable(3, statement, test, "needs both Fast Q(0.95) and PW Q(0.95)",
+                              CPU_FIGURES)
+    part = cpu_ratio(f"{pw.system} / {fast.system}", pw, fast, FAST_OVER_PW,
+                     lambda lo, hi, bar: at_least(lo, hi, bar, strict=True), "")
+    return decide(3, statement, test, [part], CPU_FIGURES)
 
 
 def claim_fast_cheap(rows: Sequence[Row]) -> Claim:
     statement = "Fast Q(λ) costs little more CPU time than Q-learning."
-    test = f"every Fast Q(λ)'s mean CPU / Q-learning's ≤ {FAST_OVER_Q:g}"
+    test = ("every Fast Q(λ) over Q-learning: geometric mean of the per-maze CPU ratios, 95% "
+            f"bootstrap interval ≤ {PAPER_FAST_OVER_Q:.2f} (the paper's Fast Q(0.95) / "
+            "Q-learning, 610 s / 390 s: 'little more' = no more than the paper's own ratio)")
     q = _row(rows, "Q-learning")
-    fast = [r for r in _by_algorithm(rows, "fast") if _usable(r, "cpu")]
-    if not _usable(q, "cpu") or not fast or q.cpu.mean <= 0:
-        return Claim(4, statement, test, NA, "needs Q-learning and at least one Fast Q(λ)",
-                     ("cpu_by_lambda", "fig4b"))
-    ratios = {r.system: r.cpu.mean / q.cpu.mean for r in fast}
-    worst = max(ratios.values())
-    evidence = f"max ratio {worst:.2f} (" + ", ".join(
-        f"{s} {x:.2f}" for s, x in ratios.items()) + f"; {_fmt_cpu(q)})"
-    return Claim(4, statement, test, _verdict(worst <= FAST_OVER_Q), evidence,
-                 ("cpu_by_lambda", "fig4b"))
+    fast, present, note = _cpu_rows(rows, "fast")
+    if q is None or not present:
+        return not_applicable(4, statement, test, "needs Q-learning and at least one Fast "
+                              "Q(λ)", CPU_FIGURES)
+    parts = [cpu_ratio(f"{r.system} / Q-learning", r, q, PAPER_FAST_OVER_Q, at_most, "")
+             for r in fast] or [_too_few_rows("Fast Q(λ) / Q-learning", "no Fast Q(λ)")]
+    return decide(4, statement, test, parts, CPU_FIGURES, prefix=note)
+
+
+# --- claims 5-7: learning -------------------------------------------------------------------
 
 
 def claim_high_lambda_learns_more(rows: Sequence[Row]) -> Claim:
-    statement = "Q(λ) with large λ learns faster: a higher total performance than Q-learning."
-    test = f"every Q(λ ≥ {HIGH_LAMBDA:g}) system's mean total > Q-learning's mean total"
+    statement = ("Larger λ learns much faster than small λ: Q(λ ≥ 0.9) far above Q-learning, "
+                 "and Q(0.9), Q(0.95) above Q(0.5).")
+    test = (f"every Q(λ ≥ {HIGH_LAMBDA:g}) row's mean total over Q-learning's (paired by maze "
+            f"and seed, 95% bootstrap interval) ≥ {MUCH_FASTER:g}; and Q(λ) at λ ∈ "
+            f"{{{', '.join(f'{x:g}' for x in ABOVE_SMALL)}}} over the same algorithm's "
+            f"Q({SMALL_LAMBDA:g}) > 1 (λ = 0.99 against 0.5 reported: the paper's own 0.99 "
+            "rows are below its 0.5 rows)")
     q = _row(rows, "Q-learning")
-    high = [r for r in canonical(rows) if r.algorithm in ("fast", "pw") and r.lam >= HIGH_LAMBDA
-            and _usable(r, "total")]
-    if not _usable(q, "total") or not high:
-        return Claim(5, statement, test, NA, f"needs Q-learning and a Q(λ ≥ {HIGH_LAMBDA:g})",
-                     ("perf_by_lambda", "fig4a"))
-    losers = [r.system for r in high if not r.total.mean > q.total.mean]
-    evidence = f"Q-learning {format_quantity(q.total.mean)}; " + ", ".join(
-        f"{r.system} {format_quantity(r.total.mean)}" for r in high)
-    if losers:
-        evidence += f"; not above Q-learning: {', '.join(losers)}"
-    return Claim(5, statement, test, _verdict(not losers), evidence, ("perf_by_lambda", "fig4a"))
+    high = [r for r in canonical(rows) if r.algorithm in ("fast", "pw")
+            and r.lam >= HIGH_LAMBDA and _has(r, schema.M_TOTAL)]
+    high.sort(key=lambda r: (r.algorithm != "fast", r.lam))
+    if not _has(q, schema.M_TOTAL) or not high:
+        return not_applicable(5, statement, test, f"needs Q-learning and a Q(λ ≥ "
+                              f"{HIGH_LAMBDA:g})", PERF_FIGURES)
+    parts = [total_ratio(f"{r.system} / Q-learning", r, q, MUCH_FASTER, False, "")
+             for r in high]
+    for r in high:
+        small = next((s for s in canonical(rows) if s.algorithm == r.algorithm
+                      and s.lam == SMALL_LAMBDA and _has(s, schema.M_TOTAL)), None)
+        if small is not None:
+            decides = any(math.isclose(r.lam, x) for x in ABOVE_SMALL)
+            parts.append(total_ratio(f"{r.system} / {small.system}", r, small, 1.0, True, "",
+                                     decides))
+    return decide(5, statement, test, parts, PERF_FIGURES)
 
 
 def claim_fast_equals_pw(rows: Sequence[Row]) -> Claim:
     statement = "Fast Q(λ) and PW learn about equally well."
-    test = "at every λ with both: |mean total(Fast) − mean total(PW)| ≤ their pooled std"
-    pairs = []
+    test = (f"at every λ with both: TOST on the per-maze differences of total performance "
+            f"(Fast − PW, paired by maze and seed): the 95% t interval inside ±"
+            f"{EQUIVALENCE_MARGIN:.0%} of their mean total (each one-sided test at 2.5%)")
+    parts = []
     for fast in _by_algorithm(rows, "fast"):
         pw = next((r for r in _by_algorithm(rows, "pw") if r.lam == fast.lam), None)
-        if pw is not None and _usable(fast, "total") and _usable(pw, "total"):
-            pairs.append((fast, pw, pooled_std(fast.total, pw.total)))
-    pairs = [p for p in pairs if not math.isnan(p[2])]
-    if not pairs:
-        return Claim(6, statement, test, NA,
-                     "needs Fast and PW at a common λ with 3+ runs between them",
-                     ("perf_by_lambda", "fig4a"))
-    parts, ok = [], True
-    for fast, pw, pooled in pairs:
-        gap = abs(fast.total.mean - pw.total.mean)
-        ok = ok and gap <= pooled
-        parts.append(f"λ={fast.lam:g}: gap {format_quantity(gap)} vs pooled std "
-                     f"{format_quantity(pooled)}")
-    return Claim(6, statement, test, _verdict(ok), "; ".join(parts), ("perf_by_lambda", "fig4a"))
+        if pw is None or not (_has(fast, schema.M_TOTAL) and _has(pw, schema.M_TOTAL)):
+            continue
+        parts.append(_equivalence(fast, pw))
+    if not parts:
+        return not_applicable(6, statement, test, "needs Fast and PW at a common λ",
+                              PERF_FIGURES)
+    return decide(6, statement, test, parts, PERF_FIGURES, "share",
+                  "Fast − PW as a share of their mean total: ")
 
 
-def claim_near_optimum(rows: Sequence[Row]) -> Claim:
-    statement = "The best systems (Q-learning, Q(0.95)) end near the optimum."
-    test = (f"mean final ≥ {OPTIMUM_SHARE:.0%} of the mean optimum (from the mazes' shortest "
-            f"paths) for each of {', '.join(BEST_SYSTEMS)} present")
-    best = [r for r in (_row(rows, s) for s in BEST_SYSTEMS)
-            if _usable(r, "final") and _usable(r, "optimum") and r.optimum.mean > 0]
-    if not best:
-        return Claim(7, statement, test, NA,
-                     "needs one of the paper's best systems with an optimum_final metric",
-                     ("perf_by_lambda", "fig4a"))
-    shares = {r.system: r.final.mean / r.optimum.mean for r in best}
-    evidence = ", ".join(f"{s} {x:.1%} of optimum" for s, x in shares.items())
-    ok = all(x >= OPTIMUM_SHARE for x in shares.values())
-    return Claim(7, statement, test, _verdict(ok), evidence, ("perf_by_lambda", "fig4a"))
+def _equivalence(fast: Row, pw: Row) -> Part:
+    label = f"λ={fast.lam:g}"
+    a, b = paired_by_maze(fast.paired(schema.M_TOTAL), pw.paired(schema.M_TOTAL))
+    if a.size < MIN_MAZES:
+        return too_few(label, a.size, f"{fast.system} and {pw.system}")
+    scale = float(np.mean([a.mean(), b.mean()]))
+    if not scale > 0:
+        return Part(label, math.nan, math.nan, math.nan, INCONCLUSIVE, a.size,
+                    "the mean total is not positive: no relative margin")
+    d = (a - b) / scale  # the per-maze difference as a share of the mean total
+    ci = t_interval(d)
+    margin = EQUIVALENCE_MARGIN
+    p_tost = max(t_pvalue(d, -margin, "greater"), t_pvalue(d, margin, "less"))
+    if ci.low > -margin and ci.high < margin:
+        verdict = PASS
+    elif ci.low > margin or ci.high < -margin:
+        verdict = FAIL
+    else:
+        verdict = INCONCLUSIVE
+    slack = min(margin - ci.high, ci.low + margin)
+    detail = f"TOST p = {p_tost:.2g}, margin ±{margin:.0%}"
+    return Part(label, ci.mean, ci.low, ci.high, verdict, a.size, detail, slack=slack)
+
+
+def claim_best_final(rows: Sequence[Row]) -> Claim:
+    statement = "The final performance is best for Q-learning and Q(0.95)."
+    test = (f"for each of {', '.join(BEST_SYSTEMS)} and every other row: the paired per-maze "
+            f"difference of final performance (row − best). FAIL if some row is significantly "
+            f"higher (one-sided paired t tests, Holm-corrected, α = {ALPHA:g}); PASS if every "
+            f"difference's simultaneous (Bonferroni) upper bound is ≤ {FINAL_MARGIN_SHARE:.1%} "
+            "of the optimum (one goal in the final window)")
+    figures = PERF_FIGURES
+    best = [r for r in (_row(rows, s) for s in BEST_SYSTEMS) if _has(r, schema.M_FINAL)]
+    others = [r for r in canonical(rows) if _has(r, schema.M_FINAL)]
+    if not best or len(others) < 2:
+        return not_applicable(7, statement, test, "needs one of the paper's best systems "
+                              f"({', '.join(BEST_SYSTEMS)}) and another row", figures)
+    parts: list[Part | None] = []
+    tested = []  # (index in parts, label, differences, margin)
+    for b in best:
+        for x in others:
+            if x is b:
+                continue
+            label = f"{x.system} − {b.system}"
+            xs, bs = paired_by_maze(x.paired(schema.M_FINAL), b.paired(schema.M_FINAL))
+            if xs.size < MIN_MAZES:
+                parts.append(too_few(label, xs.size, f"{x.system} and {b.system}"))
+                continue
+            optimum = b.paired(schema.M_OPTIMUM)
+            scale = float(np.mean(list(optimum.values()))) if optimum else float(bs.mean())
+            tested.append((len(parts), label, xs - bs, FINAL_MARGIN_SHARE * abs(scale)))
+            parts.append(None)
+    m = len(tested)
+    adjusted = holm([t_pvalue(d, 0.0, "greater") for _, _, d, _ in tested])
+    for (index, label, d, margin), p in zip(tested, adjusted, strict=True):
+        ci = t_interval(d)
+        upper = t_interval(d, 1 - ALPHA / m, "less").high  # simultaneous one-sided bound
+        verdict = FAIL if p < ALPHA else PASS if upper <= margin else INCONCLUSIVE
+        parts[index] = Part(label, ci.mean, ci.low, ci.high, verdict, d.size,
+                            f"Holm p = {p:.2g}, bound {_DIFF(upper)} vs margin "
+                            f"{format_quantity(margin)}", slack=margin - upper)
+    shares = [f"{b.system} {b.final.mean / b.optimum.mean:.1%} of the optimum" for b in best
+              if b.optimum.mean > 0]
+    worst_first = sorted(parts, key=lambda p: -p.statistic if math.isfinite(p.statistic)
+                         else math.inf)
+    return decide(7, statement, test, worst_first, figures, "difference",
+                  "; ".join(shares) + ". " if shares else "")
 
 
 CHECKS = (claim_fast_flat, claim_pw_grows, claim_fast_beats_pw, claim_fast_cheap,
-          claim_high_lambda_learns_more, claim_fast_equals_pw, claim_near_optimum)
+          claim_high_lambda_learns_more, claim_fast_equals_pw, claim_best_final)
 
 
 def check_claims(rows: Sequence[Row]) -> list[Claim]:
@@ -195,6 +503,22 @@ def check_claims(rows: Sequence[Row]) -> list[Claim]:
 
 
 def summary(claims: Sequence[Claim]) -> str:
-    """``5 PASS, 1 FAIL, 1 N/A``."""
-    counts = {v: sum(c.verdict == v for c in claims) for v in (PASS, FAIL, NA)}
+    """``3 PASS, 1 FAIL, 2 INCONCLUSIVE, 1 N/A``."""
+    counts = {v: sum(c.verdict == v for c in claims) for v in VERDICTS}
     return ", ".join(f"{n} {v}" for v, n in counts.items())
+
+
+def as_record(claim: Claim) -> dict:
+    """A claim as plain JSON-able data (NaN and infinities as None)."""
+    def clean(value):
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        if isinstance(value, Mapping):
+            return {k: clean(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v) for v in value]
+        return value
+
+    record = clean(asdict(claim))
+    record["interval"] = claim.headline
+    return record

@@ -39,10 +39,12 @@ CAPTIONS = {
              f"({', '.join(PAPER_FIG4B)}).",
     "fig2": f"Figure 2: worst-case Q-value updates per time step (every SAP occurs once, "
             f"{FIGURE2_SETTING}), counted by the real learners on a never-repeating stream.",
-    "cpu_by_lambda": "Mean CPU time per run against λ (bars: std over runs); the line is "
-                     "Q-learning.",
-    "perf_by_lambda": "Mean total and final performance against λ (bars: std over runs), with "
-                      "the mazes' optimum.",
+    "cpu_by_lambda": "Mean CPU time per run against λ (bars: the 95% bootstrap interval of "
+                     "the mean, mazes resampled; runs timed by the sweep's code on its host); "
+                     "the line is Q-learning, its band Q-learning's interval.",
+    "perf_by_lambda": "Mean total and final performance against λ (bars: the 95% bootstrap "
+                      "interval of the mean, mazes resampled), with the mazes' optimum; the line "
+                      "is Q-learning, its band Q-learning's interval.",
 }
 
 
@@ -166,22 +168,31 @@ def _by_lambda_panel(ax, rows: Sequence[Row], metric: str, ylabel: str):
         if not group:
             continue
         stats = [getattr(r, metric) for r in group]
-        ax.errorbar([r.lam for r in group], [s.mean for s in stats],
-                    yerr=[0.0 if np.isnan(s.std) else s.std for s in stats],
+        ax.errorbar([r.lam for r in group], [s.mean for s in stats], yerr=interval_bars(stats),
                     marker=entry.marker, capsize=3, color=entry.color, label=entry.legend)
     q = next((r for r in rows if r.algorithm == "q"), None)
     if q is not None:
-        ax.axhline(getattr(q, metric).mean, color="black", lw=1, label="Q-learning")
+        stat = getattr(q, metric)
+        ax.axhline(stat.mean, color="black", lw=1, label="Q-learning")
+        if not (np.isnan(stat.low) or np.isnan(stat.high)):
+            ax.axhspan(stat.low, stat.high, color="black", alpha=0.08, lw=0)
     ax.set_xlabel("λ")
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
+
+
+def interval_bars(stats: Sequence) -> np.ndarray:
+    """Error bars from each mean to the ends of its 95% interval (none where it has none)."""
+    below = [0.0 if np.isnan(s.low) else max(s.mean - s.low, 0.0) for s in stats]
+    above = [0.0 if np.isnan(s.high) else max(s.high - s.mean, 0.0) for s in stats]
+    return np.array([below, above])
 
 
 def cpu_by_lambda(rows: Sequence[Row]) -> bytes:
     """Mean CPU time against λ (claims 1 to 4)."""
     fig = Figure(figsize=(7, 4.5), layout="constrained")
     ax = fig.add_subplot()
-    _by_lambda_panel(ax, rows, "cpu", "CPU seconds per run (mean ± std)")
+    _by_lambda_panel(ax, rows, "cpu", "CPU seconds per run (mean, 95% interval)")
     ax.set_ylim(bottom=0)
     ax.set_title("CPU time against λ")
     ax.legend(fontsize=8)
@@ -192,8 +203,8 @@ def perf_by_lambda(rows: Sequence[Row]) -> bytes:
     """Mean total and final performance against λ, with the optimum (claims 5 to 7)."""
     fig = Figure(figsize=(10, 4.5), layout="constrained")
     total_ax, final_ax = fig.subplots(1, 2)
-    _by_lambda_panel(total_ax, rows, "total", "total performance (mean ± std)")
-    _by_lambda_panel(final_ax, rows, "final", "final performance (mean ± std)")
+    _by_lambda_panel(total_ax, rows, "total", "total performance (mean, 95% interval)")
+    _by_lambda_panel(final_ax, rows, "final", "final performance (mean, 95% interval)")
     optimum = [r.optimum.mean for r in rows if not np.isnan(r.optimum.mean)]
     if optimum:
         best = float(np.mean(optimum))

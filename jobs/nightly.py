@@ -8,13 +8,17 @@ Runs the preset (default ``table1``) as a fresh sweep (``rerun=true``: nothing i
 whose parent run is tagged ``qlambda.nightly=<date>``, builds Table 1 and its report
 (``jobs.table1``), and compares them with
 
-(a) the paper's claims: a claim of ``nightly.claims_must_hold`` (default: 1, 2, 5, 6, 7) that
-    FAILs, and
-(b) the last successful nightly of the same preset in the same tracking store: a row whose
-    mean total performance moved by more than ``nightly.total_tolerance``, a claim that
+(a) the paper's claims: a claim of ``nightly.claims_must_hold`` (default: 1, 2, 3, 5, 6) that
+    FAILs (one that is INCONCLUSIVE is reported, and is no regression), and
+(b) the last successful nightly of the same preset in the same tracking store, run by run
+    (paired by maze and seed, a maze's seeds averaged): a row whose total performance moved,
+    relative to the baseline's mean, by significantly more than ``nightly.total_tolerance``
+    (the 95% t interval of the per-maze changes lies wholly beyond ±tolerance), a claim that
     flipped from PASS to FAIL (of those that must hold), a CPU-time ratio (a row's CPU time
-    over Q-learning's, which cancels the speed of the machine) that grew by more than
-    ``nightly.cpu_tolerance`` (unless the runs are too short to time: ``nightly.min_cpu_s``),
+    over Q-learning's on the same maze and seed, which cancels the speed of the machine) that
+    grew by significantly more than ``nightly.cpu_tolerance`` (unless the runs are too short
+    to time: ``nightly.min_cpu_s``). A move beyond the tolerance that is not significant, or
+    a row with fewer than 5 paired mazes, is noted, not a regression;
 
 and, either way, runs missing from the table. Any of these is a regression: the Markdown
 summary (always written) says which, is printed, logged to the nightly's parent run as
@@ -36,8 +40,19 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from jobs import schema
 from jobs.errors import EXIT_OK, RunsFailed, UserError, cli_errors, one_line
+from jobs.stats import (
+    CONFIDENCE,
+    MIN_MAZES,
+    TInterval,
+    geometric_ratio,
+    log_or_nan,
+    paired_by_maze,
+    t_interval,
+)
 
 PROG = "python -m jobs.nightly"
 NIGHTLY_GROUP = "+nightly=default"  # conf/nightly/default.yaml, composed over conf/sweep.yaml
@@ -59,10 +74,11 @@ regression; 1: regression (the summary says which); 2: bad input or unreachable 
 
 Every jobs.sweep override works (experiment=smoke tracking.uri=http://host:5000
 cluster.address=auto ...), and:
-  nightly.total_tolerance=0.02     fraction a row's mean total performance may move
-  nightly.cpu_tolerance=0.25       fraction a row's CPU time / Q-learning's may grow
+  nightly.total_tolerance=0.02     fraction a row's total performance may move (a regression:
+                                   its paired change significantly beyond it)
+  nightly.cpu_tolerance=0.25       fraction a row's CPU time / Q-learning's may grow (likewise)
   nightly.min_cpu_s=0.05           shorter runs (Q-learning's mean CPU s): ratios not compared
-  nightly.claims_must_hold=[1,2,5,6,7]  claims that must not FAIL: all, none or [1,5,...]
+  nightly.claims_must_hold=[1,2,3,5,6]  claims that must not FAIL: all, none or [1,5,...]
   nightly.baseline=RUN_ID          compare with this parent run instead of the last good one
   nightly.date=2026-01-31          the date to record (default: today)
   nightly.out_dir=DIR              where the report files go
@@ -237,24 +253,69 @@ def missing_runs(night: Night) -> list[Finding]:
     return [Finding("missing", True, f"{count} run(s) missing from Table 1: {shown}")]
 
 
+def _q_row(rows: Sequence):
+    return next((r for r in rows if r.base_system == Q_LEARNING), None)
+
+
 def _q_cpu(rows: Sequence) -> float:
-    q = next((r for r in rows if r.base_system == Q_LEARNING), None)
+    q = _q_row(rows)
     return q.cpu.mean if q is not None else math.nan
 
 
 def cpu_ratios(rows: Sequence) -> dict[str, float]:
-    """Each row's mean CPU time over Q-learning's: the machine's speed cancels out."""
-    q = next((r for r in rows if r.base_system == Q_LEARNING), None)
-    if q is None or not q.cpu.mean > 0:
+    """Each row's CPU time over Q-learning's on the same maze and seed (the geometric mean
+    over mazes): the machine's speed cancels out."""
+    q = _q_row(rows)
+    if q is None:
         return {}
-    return {r.system: r.cpu.mean / q.cpu.mean for r in rows
-            if r is not q and not math.isnan(r.cpu.mean)}
+    out = {}
+    for r in rows:
+        if r is q:
+            continue
+        ratio = geometric_ratio(r.paired(schema.M_CPU), q.paired(schema.M_CPU))
+        if not math.isnan(ratio.value):
+            out[r.system] = ratio.value
+    return out
+
+
+def total_change(row, old) -> TInterval:
+    """The change of total performance from ``old`` to ``row``, run by run (paired by maze
+    and seed, a maze's seeds averaged), as a fraction of old's mean, with its 95% t interval."""
+    now, before = paired_by_maze(row.paired(schema.M_TOTAL), old.paired(schema.M_TOTAL))
+    scale = abs(float(before.mean())) if before.size else math.nan
+    if not scale > 0:
+        return TInterval(math.nan, math.nan, math.nan, int(now.size))
+    return t_interval((now - before) / scale)
+
+
+def cpu_change(row, old, q_now, q_before) -> TInterval:
+    """The change of row's CPU time over Q-learning's (the same maze and seed) from the
+    previous night, as a log ratio per maze, with its 95% t interval."""
+    keys = set(row.paired(schema.M_CPU)) & set(q_now.paired(schema.M_CPU)) & set(
+        old.paired(schema.M_CPU)) & set(q_before.paired(schema.M_CPU))
+
+    def log_ratio(a, b):
+        a, b = a.paired(schema.M_CPU), b.paired(schema.M_CPU)
+        return {k: log_or_nan(a[k]) - log_or_nan(b[k]) for k in keys}
+
+    now, before = paired_by_maze(log_ratio(row, q_now), log_ratio(old, q_before))
+    return t_interval(now - before)
+
+
+def _interval_pct(change: TInterval, log: bool = False) -> str:
+    def pct(x):
+        return _pct(math.expm1(x) if log else x)
+
+    return f"{pct(change.mean)} (95% interval {pct(change.low)} to {pct(change.high)}, " \
+           f"{change.n} mazes)"
 
 
 def compare_claims(night: Night, previous: Night | None, opts: Options) -> list[Finding]:
     """A claim of ``nightly.claims_must_hold`` that FAILs is a regression: against the paper,
-    and, if it passed in the previous nightly, a flip. Other claims' changes are notes (a
-    smoke preset's tiny runs cannot bear out the CPU-time claims, say)."""
+    and, if it passed in the previous nightly, a flip. A claim that is INCONCLUSIVE (its
+    interval straddles its bar, or too few mazes) is reported, never a regression; other
+    claims' changes are notes (a smoke preset's tiny runs cannot bear out the CPU-time
+    claims, say)."""
     before = previous.claims_by_number if previous else {}
     out = []
     for claim in night.claims:
@@ -269,6 +330,11 @@ def compare_claims(night: Night, previous: Night | None, opts: Options) -> list[
             if not must:
                 text += "; not in nightly.claims_must_hold"
             out.append(Finding("claim", must, text))
+        elif claim.verdict == "INCONCLUSIVE" and must:
+            was = f" (was {old.verdict})" if old is not None else ""
+            out.append(Finding("claim", False, (
+                f"claim {claim.number} is INCONCLUSIVE{was}: {claim.statement} "
+                f"{claim.headline}; not a regression [{claim.evidence}]")))
         elif old is not None and old.verdict != claim.verdict:
             out.append(Finding("claim", False, f"claim {claim.number} {old.verdict} → "
                                                f"{claim.verdict}: {claim.statement}"))
@@ -276,20 +342,21 @@ def compare_claims(night: Night, previous: Night | None, opts: Options) -> list[
 
 
 def compare_rows(night: Night, previous: Night, opts: Options) -> list[Finding]:
-    """(b) row by row against the previous nightly: totals, CPU ratios, runs per row."""
+    """(b) row by row against the previous nightly, run by run: totals, CPU ratios, runs."""
     now, before = night.rows_by_name, previous.rows_by_name
-    ratios_now, ratios_before = cpu_ratios(night.rows), cpu_ratios(previous.rows)
     out = []
+    q_now, q_before = _q_row(night.rows), _q_row(previous.rows)
     q_times = (_q_cpu(night.rows), _q_cpu(previous.rows))
     shortest = math.nan if any(math.isnan(t) for t in q_times) else min(q_times)
+    compare_cpu = q_now is not None and q_before is not None and not shortest < opts.min_cpu_s
     if shortest < opts.min_cpu_s:  # milliseconds of CPU are timer noise, not a measurement
         out.append(Finding("cpu", False, (
             f"CPU-time ratios not compared: Q-learning's runs took {shortest * 1000:.3g} ms of "
             f"CPU, less than nightly.min_cpu_s={opts.min_cpu_s:g} s")))
-        ratios_now = ratios_before = {}
     if night.sweep_id != previous.sweep_id:
         out.append(Finding("grid", False, f"the grid changed since nightly {previous.run_id} "
                                           f"(sweep id {previous.sweep_id} → {night.sweep_id})"))
+    tol, cpu_tol = opts.total_tolerance, opts.cpu_tolerance
     for name, old in before.items():
         row = now.get(name)
         if row is None:
@@ -299,24 +366,46 @@ def compare_rows(night: Night, previous: Night, opts: Options) -> list[Finding]:
         if row.n_runs < old.n_runs:
             out.append(Finding("missing", True, f"{name} has {row.n_runs} run(s), nightly "
                                                 f"{previous.run_id} had {old.n_runs}"))
-        moved = _relative(row.total.mean, old.total.mean)
-        if not abs(moved) <= opts.total_tolerance:  # NaN counts as moved
-            out.append(Finding("total", True, (
-                f"total performance of {name} moved {_pct(moved)} ({old.total.mean:.6g} → "
-                f"{row.total.mean:.6g}; tolerance ±{opts.total_tolerance:.1%})")))
-        if name in ratios_now and name in ratios_before:
-            grew = ratios_now[name] / ratios_before[name] - 1 if ratios_before[name] else 0.0
-            if grew > opts.cpu_tolerance:
-                out.append(Finding("cpu", True, (
-                    f"CPU time of {name} relative to Q-learning grew {_pct(grew)} "
-                    f"({ratios_before[name]:.3g}× → {ratios_now[name]:.3g}×; tolerance "
-                    f"+{opts.cpu_tolerance:.0%})")))
+        if math.isnan(row.total.mean) and not math.isnan(old.total.mean):
+            out.append(Finding("total", True, f"{name} has no total performance (nightly "
+                                              f"{previous.run_id} had {old.total.mean:.6g})"))
+        else:
+            out += _judged("total", f"total performance of {name}", total_change(row, old),
+                           tol, f"±{tol:.1%}", both_ways=True)
+        if compare_cpu and name != Q_LEARNING:
+            out += _judged("cpu", f"CPU time of {name} relative to Q-learning",
+                           cpu_change(row, old, q_now, q_before), math.log1p(cpu_tol),
+                           f"+{cpu_tol:.0%}", both_ways=False, log=True)
     for name in now.keys() - before.keys():
         out.append(Finding("grid", False, f"{name} is new (not in nightly {previous.run_id})"))
     if before and math.isnan(shortest):
         out.append(Finding("cpu", False, "no Q-learning row in both nightlies: CPU-time ratios "
                                          "not compared"))
     return out
+
+
+def _judged(kind: str, what: str, change: TInterval, tolerance: float, shown: str, *,
+            both_ways: bool, log: bool = False) -> list[Finding]:
+    """A regression when the whole 95% interval of the paired change lies beyond the
+    tolerance (above it; for ``both_ways`` also below minus it); a note when the change is
+    beyond it but not significantly, or when there are too few mazes to judge it."""
+    if change.n == 0 or math.isnan(change.mean):
+        return []
+    if change.n < MIN_MAZES:
+        if change.mean == 0 or (np.isfinite(change.low) and change.low == change.high == 0):
+            return []
+        return [Finding(kind, False, f"{what} moved {_interval_pct(change, log)}: only "
+                                     f"{change.n} paired maze(s), not judged (a test needs "
+                                     f"{MIN_MAZES})")]
+    beyond = change.low > tolerance or (both_ways and change.high < -tolerance)
+    if beyond:
+        return [Finding(kind, True, f"{what} moved {_interval_pct(change, log)}, significantly "
+                                    f"beyond the tolerance {shown}")]
+    if change.mean > tolerance or (both_ways and change.mean < -tolerance):
+        return [Finding(kind, False, f"{what} moved {_interval_pct(change, log)}: beyond the "
+                                     f"tolerance {shown} but not significantly, not a "
+                                     "regression")]
+    return []
 
 
 def compare(night: Night, previous: Night | None, opts: Options) -> list[Finding]:
@@ -337,12 +426,16 @@ def table_markdown(night: Night, previous: Night | None) -> list[str]:
     before = previous.rows_by_name if previous else {}
     ratios_now = cpu_ratios(night.rows)
     ratios_before = cpu_ratios(previous.rows) if previous else {}
-    head = ["| row | runs | total now | total before | Δ total | CPU/Q now | CPU/Q before |",
-            "|---|---:|---:|---:|---:|---:|---:|"]
+    head = ["| row | runs | total now | total before | Δ total (paired, 95% interval) | "
+            "CPU/Q now | CPU/Q before |", "|---|---:|---:|---:|---:|---:|---:|"]
     lines = []
     for row in night.rows:
         old = before.get(row.system)
-        delta = _pct(_relative(row.total.mean, old.total.mean)) if old else "–"
+        delta = "–"
+        if old:
+            change = total_change(row, old)
+            delta = (_pct(_relative(row.total.mean, old.total.mean)) if math.isnan(change.low)
+                     else f"{_pct(change.mean)} [{_pct(change.low)}, {_pct(change.high)}]")
         lines.append(
             f"| {row.system} | {row.n_runs} | {_fmt(row.total.mean)} | "
             f"{_fmt(old.total.mean) if old else '–'} | {delta} | "
@@ -353,12 +446,13 @@ def table_markdown(night: Night, previous: Night | None) -> list[str]:
 
 def claims_markdown(night: Night, previous: Night | None, opts: Options) -> list[str]:
     before = previous.claims_by_number if previous else {}
-    out = ["| # | the paper's claim | now | before | must hold |", "|---|---|---|---|---|"]
+    out = ["| # | the paper's claim | now | statistic [95% interval] | before | must hold |",
+           "|---|---|---|---:|---|---|"]
     for claim in night.claims:
         old = before.get(claim.number)
         must = "yes" if claim.number in opts.claims_must_hold else "no"
         out.append(f"| {claim.number} | {claim.statement} | {claim.verdict} | "
-                   f"{old.verdict if old else '–'} | {must} |")
+                   f"{claim.headline} | {old.verdict if old else '–'} | {must} |")
     return out
 
 
@@ -379,7 +473,9 @@ def summary_markdown(night: Night, previous: Night | None, findings: Sequence[Fi
     out += ["## Table 1, now and before", ""] + table_markdown(night, previous) + [""]
     out += ["## Claims", ""] + claims_markdown(night, previous, opts) + [""]
     out += [f"Tolerances: total performance ±{opts.total_tolerance:.1%}, CPU time / "
-            f"Q-learning +{opts.cpu_tolerance:.0%}.", ""]
+            f"Q-learning +{opts.cpu_tolerance:.0%}; a regression is a change whose "
+            f"{CONFIDENCE:.0%} interval (runs paired by maze and seed) lies wholly beyond "
+            "its tolerance.", ""]
     return "\n".join(out)
 
 

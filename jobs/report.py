@@ -11,7 +11,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from jobs import paper, tables
-from jobs.claims import FAIL, NA, PASS, Claim, summary
+from jobs.claims import FAIL, FORMATS, INCONCLUSIVE, NA, PASS, Claim, interval_text, summary
+from jobs.stats import CONFIDENCE
 
 STYLE = """
 body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:2em auto;max-width:1250px;
@@ -56,6 +57,8 @@ class ReportPage:
     provenance: Sequence[tuple[str, str]]
     parent_params: Mapping[str, str]
     parent_tags: Mapping[str, str]
+    timing: Sequence[tuple[str, str, str]] = ()  # (run id, what, why its CPU time is left out)
+    timing_note: str = ""  # which code version and host the CPU figures are from
 
 
 def esc(value) -> str:
@@ -89,19 +92,35 @@ def _claims(claims: Sequence[Claim], figures: Mapping[str, bytes]) -> tuple[str,
     shown: set[str] = set()
     parts = []
     for claim in claims:
-        css = {PASS: "PASS", FAIL: "FAIL", NA: "NA"}[claim.verdict]
+        css = {PASS: "PASS", FAIL: "FAIL", INCONCLUSIVE: "INCONCLUSIVE", NA: "NA"}[claim.verdict]
         links = ", ".join(f'<a href="#{esc(f)}">{esc(f)}</a>' for f in claim.figures
                           if f in figures)
+        headline = (f"<p><b>Statistic</b> (the deciding comparison, with its "
+                    f"{CONFIDENCE:.0%} interval): {esc(claim.headline)}</p>"
+                    if claim.headline != "–" else "")
         parts.append(
             f'<div class="claim" id="claim-{claim.number}"><p><span class="verdict {css}">'
             f"{esc(claim.verdict)}</span><b>Claim {claim.number}.</b> {esc(claim.statement)}</p>"
-            f'<p class="muted">Test: {esc(claim.test)}</p><p>{esc(claim.evidence)}</p>'
+            f'<p class="muted">Test: {esc(claim.test)}</p>{headline}'
+            + (_parts_table(claim) if claim.parts else f"<p>{esc(claim.evidence)}</p>")
             + (f'<p class="muted">Figures: {links}</p>' if links else "") + "</div>")
         for name in claim.figures:
             if name in figures and name not in shown:
                 parts.append(_figure(name, figures[name]))
                 shown.add(name)
     return "\n".join(parts), shown
+
+
+def _parts_table(claim: Claim) -> str:
+    """Every comparison of a claim: its statistic, interval, verdict and details."""
+    fmt = FORMATS[claim.kind]
+    rows = [(p.label, interval_text(p.statistic, p.low, p.high, fmt),
+             p.verdict if p.decides else "reported", str(p.n_mazes), p.detail)
+            for p in claim.parts]
+    intro = f"<p>{esc(claim.context)}</p>" if claim.context else ""
+    table = _table(("comparison", f"statistic [{CONFIDENCE:.0%} interval]", "verdict", "mazes",
+                    "details"), rows)
+    return intro + table.replace("<table>", '<table class="parts">', 1)
 
 
 def render(page: ReportPage) -> str:
@@ -115,6 +134,10 @@ def render(page: ReportPage) -> str:
                 if page.excluded else "<p>None: every child run is in the table.</p>")
     missing = ("<ul>" + "".join(f"<li>{esc(m)}</li>" for m in page.missing) + "</ul>"
                if page.missing else "<p>None: every grid point has a run.</p>")
+    timing = (_table(("run", "what", "why its CPU time is left out"), page.timing,
+                     text_cols=(0,)) if page.timing else
+              "<p>None: every CPU time in the table was measured by the sweep's code on its "
+              "host.</p>")
     params = _table(("param", "value"), sorted(page.parent_params.items()), text_cols=(1,))
     tags = _table(("tag", "value"), sorted(page.parent_tags.items()), text_cols=(1,))
     return f"""<!DOCTYPE html>
@@ -127,8 +150,13 @@ def render(page: ReportPage) -> str:
 <div class="banner {banner_class}">{esc(page.status)}</div>
 <p><b>Claims:</b> {esc(verdicts)}</p>
 <h2 id="table1">Table 1</h2>
-<p class="muted">Ours: mean ± sample std over the runs of each row (mazes × seeds); CPU/Q is a
-row's mean CPU time over Q-learning's, the only CPU figure comparable with a SPARCstation's.</p>
+<p class="muted">Ours: mean ± sample std over the runs of each row (mazes × seeds), then in
+brackets the {CONFIDENCE:.0%} bootstrap interval of the mean (mazes resampled, a maze's seeds
+together). CPU/Q is the geometric mean over mazes of a row's CPU time over Q-learning's on the
+same maze and seed, the only CPU figure comparable with a SPARCstation's; Fast/PW total (on a
+Fast row) is its mean total over PW's at the same λ and β, PW/Fast CPU (on a PW row) its CPU
+time over Fast's, both paired by maze and seed, with bootstrap intervals.</p>
+<p class="muted">{esc(page.timing_note)}</p>
 <div class="wide">{table}</div>
 <p class="muted">{esc(paper.LEGEND)}</p>
 <h2 id="claims">The paper's claims</h2>
@@ -139,6 +167,8 @@ row's mean CPU time over Q-learning's, the only CPU figure comparable with a SPA
 {excluded}
 <h3>Grid points without a run</h3>
 {missing}
+<h3 id="timing">CPU times left out (timed by another code version or on another host)</h3>
+{timing}
 <h2 id="grid">Grid</h2>
 {_table(("setting", "values"), page.grid, text_cols=(1,))}
 <h2 id="provenance">Provenance</h2>

@@ -9,6 +9,13 @@ sweep's code version unless the sweep itself reused it (or the caller accepts ot
 versions); every other run is kept as an ``Excluded`` with its reason, and grid points
 without any run are listed as missing, so a report says what it left out instead of
 averaging it in silently.
+
+CPU times are compared only when one code version on one host measured them: the sweep's
+code version, on the host that timed most of the sweep's runs of that version (else the
+sweep's own host). A run in the table timed otherwise (a reused run of older code, a run of
+another host) keeps its learning figures in the table, and its CPU time is left out of
+every CPU figure and of claims 1-4 (``Selection.timed_elsewhere``, with the reason), until it
+is re-timed (``apply_retimings``: jobs.table1's rerun_timings).
 """
 
 from __future__ import annotations
@@ -28,7 +35,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from jobs import schema
+from jobs.tracking import TAG_WORKER
 
+TAG_HOST = "qlambda.host"  # the sweep's parent run: the host its driver ran on (jobs.sweep)
 REQUIRED_METRICS = (schema.M_FINAL, schema.M_TOTAL, schema.M_CPU)
 FIGURE_CURVES = (schema.C_REWARD, schema.C_CPU)  # the curves Figures 4A and 4B need
 PROBE_TIMEOUT_S = 5.0
@@ -103,10 +112,18 @@ class Point:
     metrics: dict[str, float]
     curves: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     reused: bool = False  # a FINISHED run of an earlier sweep that this sweep skipped to
+    host: str | None = None  # where its CPU time was measured (the worker tag's host)
+    timed_by: str | None = None  # the code version that measured it, if not code_version's
+    timed_here: bool = True  # its CPU time is comparable with the sweep's (select sets it)
 
     @property
     def describe(self) -> str:
         return f"{self.row}, maze {self.maze_index}, seed {self.seed}"
+
+    @property
+    def timing_version(self) -> str | None:
+        """The code version that measured its CPU time."""
+        return self.timed_by or self.code_version
 
 
 @dataclass(frozen=True)
@@ -124,6 +141,9 @@ class Selection:
     excluded: list[Excluded]
     missing: list[str]  # grid points without any run ("PW Q(0.9), maze 3, seed 0")
     expected: int | None  # grid points the sweep planned (None: it did not say)
+    timed_elsewhere: list[Excluded] = field(default_factory=list)  # runs in the table whose
+    # CPU time is left out: another code version or host measured it
+    timing_reference: tuple[str | None, str | None] = (None, None)  # (code version, host)
 
     @property
     def reused(self) -> list[Point]:
@@ -283,6 +303,14 @@ def _int(text: str | None, default: int = -1) -> int:
     return default if math.isnan(value) else int(value)
 
 
+def host_of(worker: str | None) -> str | None:
+    """The host of a worker tag, ``host:pid``."""
+    if not worker:
+        return None
+    host, _, pid = worker.rpartition(":")
+    return (host if pid.isdigit() else worker) or None
+
+
 def to_point(run) -> Point:
     """A child run as a plain record (curves are read separately: see ``with_curves``)."""
     tags, params = run.data.tags, run.data.params
@@ -300,7 +328,7 @@ def to_point(run) -> Point:
         code_version=tags.get(schema.TAG_CODE_VERSION),
         results_version=tags.get(schema.TAG_RESULTS_VERSION),
         start_time=run.info.start_time or 0, params=dict(params),
-        metrics=dict(run.data.metrics))
+        metrics=dict(run.data.metrics), host=host_of(tags.get(TAG_WORKER)))
 
 
 def with_curves(client, points: Iterable[Point], names: Sequence[str] = FIGURE_CURVES,
@@ -418,8 +446,66 @@ def select(points: Sequence[Point], sweep: Sweep, *, accept_code_versions: bool 
     excluded = [replace(e, superseded=e.point.run_key in keys) for e in excluded]
     if missing is None:
         missing = missing_points(points)
-    return Selection(included, excluded, missing,
-                     expected if expected is not None else sweep.planned_points)
+    return mark_timings(Selection(included, excluded, missing,
+                                  expected if expected is not None else sweep.planned_points),
+                        sweep)
+
+
+def timing_reference(points: Sequence[Point], sweep: Sweep) -> tuple[str | None, str | None]:
+    """(code version, host) whose CPU times may be compared: the sweep's code version, and the
+    host that timed most of the runs it timed (on a tie, the first in name order), else the
+    host the sweep ran on."""
+    code = sweep.code_version
+    hosts = Counter(p.host for p in points if p.timing_version == code)
+    if hosts:
+        best = max(hosts.values())
+        return code, sorted((h for h, n in hosts.items() if n == best), key=str)[0]
+    return code, sweep.tags.get(TAG_HOST)
+
+
+def timing_reason(point: Point, reference: tuple[str | None, str | None]) -> str | None:
+    """Why ``point``'s CPU time cannot be compared with the reference's, or None."""
+    code, host = reference
+    if point.timing_version != code:
+        return (f"timed by code version {point.timing_version} (the sweep's is {code}); "
+                "rerun_timings=true re-times it")
+    if point.host != host:
+        return f"timed on host {point.host} (the sweep's runs were timed on {host})"
+    return None
+
+
+def mark_timings(selection: Selection, sweep: Sweep) -> Selection:
+    """Mark the included runs whose CPU time is comparable (``timed_here``) and list the
+    others in ``timed_elsewhere``."""
+    reference = timing_reference(selection.included, sweep)
+    included, elsewhere = [], []
+    for point in selection.included:
+        reason = timing_reason(point, reference)
+        point = replace(point, timed_here=reason is None)
+        included.append(point)
+        if reason:
+            elsewhere.append(Excluded(point, reason))
+    return replace(selection, included=included, timed_elsewhere=elsewhere,
+                   timing_reference=reference)
+
+
+def apply_retimings(selection: Selection, retimed: dict[str, dict], sweep: Sweep) -> Selection:
+    """Replace the CPU times (the scalar and the curve) of the runs ``retimed`` holds (run id
+    -> {cpu_time_s, cpu_curve, block_ends, host, code_version}), then mark the timings again."""
+    points = []
+    for point in selection.included:
+        timing = retimed.get(point.run_id)
+        if timing is not None:
+            curves = dict(point.curves)
+            if timing.get("cpu_curve") and timing.get("block_ends"):
+                curves[schema.C_CPU] = (np.asarray(timing["block_ends"], dtype=np.int64),
+                                        np.cumsum(np.asarray(timing["cpu_curve"], float)))
+            point = replace(point, metrics={**point.metrics,
+                                            schema.M_CPU: float(timing["cpu_time_s"])},
+                            curves=curves, host=timing.get("host"),
+                            timed_by=timing.get("code_version"))
+        points.append(point)
+    return mark_timings(replace(selection, included=points), sweep)
 
 
 def missing_points(points: Sequence[Point]) -> list[str]:

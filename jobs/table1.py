@@ -8,30 +8,47 @@ Reads only the store (``jobs.results``), writes Markdown, CSV and LaTeX tables, 
 the claims and one self-contained HTML report into ``--out`` (default: beside a local
 store, ``qlambda-runs/reports/<parent run id>``, as the sweep does), and logs them all as
 artifacts of the sweep's parent run under ``table1/`` (the table also through
-``MlflowClient.log_table``, so the UI shows it). The sweep calls ``report_for_sweep`` at
+``MlflowClient.log_table``, so the UI shows it; each claim's verdict, statistic and 95%
+interval also as the parent's tags and metrics). The sweep calls ``report_for_sweep`` at
 its end. Exit status: 0, 1 if ``--strict`` and a claim FAILs, 2 on bad input (one line on
 stderr), 3 on an unexpected error (one line too; ``--debug`` shows the traceback).
+
+CPU times: only runs timed by the sweep's code version on its host count (``jobs.results``).
+With ``rerun_timings`` (the sweep's config key ``rerun_timings=true``, or ``--rerun-timings``)
+the report re-runs, here, every run in the table whose CPU time another code version or host
+measured, checks that it learns the same (its final and total performance, bit for bit),
+and uses the new CPU time; the re-timings are logged as ``table1/retimed.json`` and read
+back by later reports of the sweep, so a run is re-timed once.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
+import socket
 import sys
 import tempfile
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
+import yaml
+
+import qlambda
 from jobs import schema
-from jobs.provenance import package_version
+from jobs.grid import parse_sweep
+from jobs.provenance import code_version, package_version
 from jobs.results import ReportError
 
 ARTIFACT_DIR = "table1"  # the report's folder among the parent run's artifacts
 MLFLOW_TABLE = f"{ARTIFACT_DIR}/table1.json"  # the table logged with log_table
+RETIMED = "retimed.json"  # under ARTIFACT_DIR: the CPU times re-measured by rerun_timings
+CONFIG_ARTIFACT = "config.yaml"  # the sweep's resolved config, on its parent run
+TAG_CLAIM = "qlambda.claim."  # + number: "PASS 1.21 [1.15, 1.30]" on the parent run
 EXIT_OK, EXIT_CLAIM_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
@@ -51,6 +68,8 @@ class Report:
     claims: list
     lines: list  # the table's lines (jobs.tables.table_lines of rows), built once
     logged: bool = False
+    retimed: dict = field(default_factory=dict)  # run id -> its re-measured CPU time
+    retime_notes: list = field(default_factory=list)  # what rerun_timings did or could not
 
     def __fspath__(self) -> str:
         return str(self.html)
@@ -109,10 +128,26 @@ def versions_line(sweep, selection) -> str | None:
             f"the sweep's results version {sweep.results_version}.")
 
 
+def timing_line(selection) -> str:
+    """Which code version and host the CPU figures come from, and what they leave out."""
+    code, host = selection.timing_reference
+    out = (f"CPU times: runs timed by code version {code} on host {host or 'unknown'}; the CPU "
+           "columns, CPU ratios and claims 1-4 use only these.")
+    if selection.timed_elsewhere:
+        reasons = sorted({e.reason.split(" (")[0].split(";")[0] for e in
+                          selection.timed_elsewhere})
+        out += (f" {len(selection.timed_elsewhere)} run(s) in the table were timed otherwise "
+                f"({'; '.join(reasons)}) and are left out of them (listed below; "
+                "rerun_timings=true re-times them).")
+    return out
+
+
 def notes_for(sweep, selection) -> list[str]:
-    """The table's header: which sweep, complete or PARTIAL, and any mix of code versions."""
+    """The table's header: which sweep, complete or PARTIAL, any mix of code versions, and
+    where the CPU times come from."""
     versions = versions_line(sweep, selection)
-    return [describe_sweep(sweep), status_line(selection)] + ([versions] if versions else [])
+    return ([describe_sweep(sweep), status_line(selection)] + ([versions] if versions else [])
+            + [timing_line(selection)])
 
 
 def left_out_lines(selection) -> list[str]:
@@ -121,6 +156,11 @@ def left_out_lines(selection) -> list[str]:
              for e in selection.excluded]
     lines += [f"- {m}: no run recorded" for m in selection.missing]
     return lines
+
+
+def timing_lines(selection) -> list[str]:
+    return [f"- {e.point.describe} (run {e.point.run_id}): CPU time {e.reason}"
+            for e in selection.timed_elsewhere]
 
 
 def _compact(values: Sequence[str]) -> str:
@@ -185,6 +225,7 @@ def claims_markdown(claims) -> str:
     out = ["# The paper's claims, checked", ""]
     for c in claims:
         out += [f"{c.number}. **{c.verdict}**: {c.statement}", f"   - test: {c.test}",
+                f"   - statistic (the deciding comparison, 95% interval): {c.headline}",
                 f"   - evidence: {c.evidence}", f"   - figures: {', '.join(c.figures)}", ""]
     return "\n".join(out)
 
@@ -195,8 +236,8 @@ def readme_markdown(sweep, notes, lines, verdicts) -> str:
     from jobs import tables
 
     preset = "" if sweep.preset in ("table1", "?") else f" experiment={sweep.preset}"
-    verdict_lines = [f"{c.number}. **{c.verdict}** {c.statement} ({c.evidence})"
-                     for c in verdicts]
+    verdict_lines = [f"{c.number}. **{c.verdict}** {c.statement} {c.headline} (test: "
+                     f"{c.test}. {c.evidence})" for c in verdicts]
     return "\n".join([
         "## Table 1, reproduced", "",
         f"Made by `python -m jobs.sweep{preset}` and `python -m jobs.table1 --parent-run "
@@ -205,7 +246,8 @@ def readme_markdown(sweep, notes, lines, verdicts) -> str:
         *verdict_lines, ""])
 
 
-def build(sweep, selection, out_dir: Path, *, counts=None) -> Report:
+def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
+          retime_notes=()) -> Report:
     """Write every file of the report into ``out_dir`` (created if absent)."""
     from jobs import claims as claims_mod
     from jobs import report, stats, tables
@@ -213,30 +255,42 @@ def build(sweep, selection, out_dir: Path, *, counts=None) -> Report:
     rows = stats.table_rows(selection.included)
     lines = tables.table_lines(rows)
     verdicts = claims_mod.check_claims(rows)
-    notes = notes_for(sweep, selection)
+    notes = notes_for(sweep, selection) + list(retime_notes)
     images = draw_figures(rows, selection.included, counts)
     left_out = left_out_lines(selection)
+    timed_elsewhere = timing_lines(selection)
     texts = {
         "table1.md": "# Table 1\n\n" + tables.markdown(lines, notes)
-        + ("\n## Left out of the table\n\n" + "\n".join(left_out) + "\n" if left_out else ""),
+        + ("\n## Left out of the table\n\n" + "\n".join(left_out) + "\n" if left_out else "")
+        + ("\n## CPU times left out (timed by another code version or host)\n\n"
+           + "\n".join(timed_elsewhere) + "\n" if timed_elsewhere else ""),
         "table1.csv": tables.to_csv(lines, notes),
         "table1.tex": tables.latex(lines, " ".join(notes)),
         "claims.md": claims_markdown(verdicts),
         "readme.md": readme_markdown(sweep, notes, lines, verdicts),
-        "claims.json": json.dumps({
+        "claims.json": json.dumps(_json_safe({
             "parent_run_id": sweep.run_id, "partial": selection.partial,
             "status": notes[1], "summary": claims_mod.summary(verdicts),
-            "claims": [asdict(c) for c in verdicts],
-            "left_out": left_out}, indent=2, ensure_ascii=False) + "\n",
+            "confidence": stats.CONFIDENCE,
+            "claims": [claims_mod.as_record(c) for c in verdicts],
+            "table": tables.records(lines),
+            "timing": {"code_version": selection.timing_reference[0],
+                       "host": selection.timing_reference[1],
+                       "left_out": timed_elsewhere, "retimed": sorted(retimed or {})},
+            "left_out": left_out}), indent=2, ensure_ascii=False) + "\n",
     }
+    if retimed:
+        texts[RETIMED] = json.dumps(retimed, indent=2, sort_keys=True) + "\n"
     page = report.ReportPage(
         title=f"Table 1 reproduction: {sweep.preset} sweep {sweep.run_id[:8]}",
-        subtitle=notes[0], status=" ".join(notes[1:]), partial=selection.partial, lines=lines,
-        claims=verdicts, figures=images,
+        subtitle=notes[0], status=" ".join(notes[1:-1 - len(retime_notes)]),
+        partial=selection.partial, lines=lines, claims=verdicts, figures=images,
         excluded=[(e.point.run_id, e.point.describe, e.point.status, e.reason)
                   for e in selection.excluded],
         missing=selection.missing, grid=grid_summary(selection, rows),
-        provenance=provenance(sweep), parent_params=sweep.params, parent_tags=sweep.tags)
+        provenance=provenance(sweep), parent_params=sweep.params, parent_tags=sweep.tags,
+        timing=[(e.point.run_id, e.point.describe, e.reason) for e in selection.timed_elsewhere],
+        timing_note=" ".join(notes[-1 - len(retime_notes):]))
     texts["report.html"] = report.render(page)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = {}
@@ -246,7 +300,92 @@ def build(sweep, selection, out_dir: Path, *, counts=None) -> Report:
     for name, png in images.items():
         files[f"{name}.png"] = out_dir / f"{name}.png"
         files[f"{name}.png"].write_bytes(png)
-    return Report(out_dir, files["report.html"], files, sweep, selection, rows, verdicts, lines)
+    return Report(out_dir, files["report.html"], files, sweep, selection, rows, verdicts, lines,
+                  retimed=dict(retimed or {}), retime_notes=list(retime_notes))
+
+
+def _json_safe(value):
+    """NaN and infinities as None (JSON has neither)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+# --- re-timing the runs another code version or host timed -------------------------------
+
+
+def _download_json_or_yaml(client, run_id: str, path: str):
+    """An artifact of the parent run, parsed (None if it is not there or not readable)."""
+    from jobs.results import quiet_mlflow
+
+    folder = os.path.dirname(path)
+    try:
+        if path not in {f.path for f in client.list_artifacts(run_id, folder or None)}:
+            return None
+        with tempfile.TemporaryDirectory() as tmp, quiet_mlflow():
+            local = client.download_artifacts(run_id, path, tmp)
+            with open(local, encoding="utf-8") as f:
+                return json.load(f) if path.endswith(".json") else yaml.safe_load(f)
+    except Exception:  # noqa: BLE001 - absent or unreadable: as if not there
+        return None
+
+
+def wants_retiming(config) -> bool:
+    return isinstance(config, dict) and config.get("rerun_timings") is True
+
+
+def retime(sweep, selection, config) -> tuple[dict, list[str]]:
+    """Re-run, in this process, every run of ``selection.timed_elsewhere`` (their specs from
+    the sweep's recorded ``config``); a re-run must learn exactly what the run recorded
+    (final and total performance), and only then is its CPU time kept. Returns the
+    re-timings (run id -> cpu_time_s, cpu_curve, block_ends, host, code_version) and notes on
+    what could not be re-timed. Needs this process to be the sweep's code version on the
+    host that timed its runs."""
+    if not selection.timed_elsewhere:
+        return {}, []
+    code, host = selection.timing_reference
+    here = (code_version(), socket.gethostname())
+    if here != (code, host):
+        return {}, [f"rerun_timings: nothing re-timed: this process is code version {here[0]} "
+                    f"on host {here[1]}, the sweep's timings are code version {code} on host "
+                    f"{host}."]
+    try:
+        specs = {spec.key: spec for spec in parse_sweep(config).specs}
+    except Exception as exc:  # noqa: BLE001 - an old or foreign config: say so, do not guess
+        return {}, [f"rerun_timings: nothing re-timed: the sweep's {CONFIG_ARTIFACT} cannot be "
+                    f"read as a sweep ({type(exc).__name__}: {exc})."]
+    retimed, failed = {}, []
+    mazes: dict = {}
+    for entry in selection.timed_elsewhere:
+        point = entry.point
+        spec = specs.get(point.run_key)
+        if spec is None:
+            failed.append(f"{point.describe}: its run key is not in the sweep's grid")
+            continue
+        key = tuple(sorted(spec.maze_kwargs().items()))
+        maze = mazes.get(key) or mazes.setdefault(key, qlambda.generate_maze(
+            **spec.maze_kwargs()))
+        result = qlambda.run_one(maze, **spec.run_kwargs())
+        recorded = (point.metrics.get(schema.M_FINAL), point.metrics.get(schema.M_TOTAL))
+        if (result.final_performance, result.total_performance) != recorded:
+            failed.append(f"{point.describe}: the re-run learns differently (total "
+                          f"{result.total_performance:.6g}, recorded {recorded[1]:.6g})")
+            continue
+        retimed[point.run_id] = {
+            "cpu_time_s": result.cpu_time_s, "cpu_curve": result.cpu_curve.tolist(),
+            "block_ends": result.block_ends.tolist(), "host": host, "code_version": code,
+            "describe": point.describe,
+            "timed_at": datetime.now(UTC).isoformat(timespec="seconds")}
+    notes = [f"rerun_timings: {len(retimed)} run(s) re-timed here (code version {code}, host "
+             f"{host}, one run at a time in the report's process)."]
+    if failed:
+        notes.append(f"rerun_timings: {len(failed)} not re-timed: " + "; ".join(failed[:5])
+                     + (f"; and {len(failed) - 5} more" if len(failed) > 5 else ""))
+    return retimed, notes
 
 
 # --- logging to the parent run ----------------------------------------------------------
@@ -262,8 +401,11 @@ def _mlflow_table(lines) -> dict[str, list]:
 
 def log_to_parent(report: Report) -> None:
     """Every file as an artifact under table1/, the table as an MLflow table, the verdicts
-    as a tag. Rebuilding a report replaces the earlier one instead of appending to it."""
+    as a tag, and each claim as a tag (verdict, statistic, interval) and metrics
+    (``claim_<n>_statistic``, ``_low``, ``_high``). Rebuilding a report replaces the earlier
+    one instead of appending to it."""
     from mlflow import MlflowClient
+    from mlflow.entities import Metric, RunTag
 
     from jobs import claims as claims_mod
     from jobs.results import quiet_mlflow
@@ -272,7 +414,13 @@ def log_to_parent(report: Report) -> None:
     run_id = report.sweep.run_id
     with quiet_mlflow():
         _log_files(client, run_id, report)
-    client.set_tag(run_id, schema.TAG_CLAIMS, claims_mod.summary(report.claims))
+    tags = [RunTag(schema.TAG_CLAIMS, claims_mod.summary(report.claims))]
+    tags += [RunTag(f"{TAG_CLAIM}{c.number}", f"{c.verdict} {c.headline}") for c in report.claims]
+    now = int(datetime.now(UTC).timestamp() * 1000)
+    metrics = [Metric(f"claim_{c.number}_{name}", value, now, 0) for c in report.claims
+               for name, value in (("statistic", c.statistic), ("low", c.low), ("high", c.high))
+               if math.isfinite(value)]
+    client.log_batch(run_id, metrics=metrics, tags=tags)
     report.logged = True
 
 
@@ -307,22 +455,42 @@ def default_out_dir(tracking_uri: str, parent_run_id: str) -> Path:
 
 def report_for_sweep(tracking_uri: str, experiment_name: str | None, parent_run_id: str | None,
                      *, out_dir: str | os.PathLike | None = None, log: bool = True,
-                     accept_code_versions: bool = False, counts=None, echo=True) -> Report:
+                     accept_code_versions: bool = False, counts=None, echo=True,
+                     rerun_timings: bool | None = None) -> Report:
     """Build the report of one sweep and log it to the sweep's parent run.
 
     ``parent_run_id`` None: the latest sweep of ``experiment_name``. ``echo``: print the
     table, the claims and where the files went to stdout (True), to a given stream, or not
     at all (False), so the end of a sweep shows the table. ``counts``: Figure 2's
-    data (default: counted from the real learners, once per version of the code). Raises
-    ReportError (one-line message) on bad input: no such store, experiment or run, or an
-    empty sweep.
+    data (default: counted from the real learners, once per version of the code).
+    ``rerun_timings``: re-time the runs another code version or host timed (see the module
+    docstring); None: as the sweep's config says. Re-timings logged earlier are always
+    used. Raises ReportError (one-line message) on bad input: no such store, experiment or
+    run, or an empty sweep.
     """
     from jobs import results
 
     sweep, selection = results.load(tracking_uri, experiment_name, parent_run_id,
                                     accept_code_versions=accept_code_versions)
+    client = results.client_for(tracking_uri)
+    retimed = _download_json_or_yaml(client, sweep.run_id, f"{ARTIFACT_DIR}/{RETIMED}") or {}
+    retimed = {k: v for k, v in retimed.items() if isinstance(v, dict) and "cpu_time_s" in v}
+    selection = results.apply_retimings(selection, retimed, sweep)
+    notes = []
+    if rerun_timings is None and selection.timed_elsewhere:
+        rerun_timings = wants_retiming(_download_json_or_yaml(client, sweep.run_id,
+                                                              CONFIG_ARTIFACT))
+    if rerun_timings and selection.timed_elsewhere:
+        config = _download_json_or_yaml(client, sweep.run_id, CONFIG_ARTIFACT)
+        if config is None:
+            notes.append(f"rerun_timings: nothing re-timed: the sweep recorded no "
+                         f"{CONFIG_ARTIFACT} to take its runs' settings from.")
+        else:
+            fresh, notes = retime(sweep, selection, config)
+            retimed |= fresh
+            selection = results.apply_retimings(selection, retimed, sweep)
     out = Path(out_dir) if out_dir is not None else default_out_dir(tracking_uri, sweep.run_id)
-    report = build(sweep, selection, out, counts=counts)
+    report = build(sweep, selection, out, counts=counts, retimed=retimed, retime_notes=notes)
     if log:
         log_to_parent(report)
     if echo:
@@ -336,7 +504,7 @@ def summary_text(report: Report) -> str:
 
     out = notes_for(report.sweep, report.selection) + [
         "", tables.plain(report.lines), ""]
-    out += [f"  claim {c.number}: {c.verdict:4}  {c.statement}  [{c.evidence}]"
+    out += [f"  claim {c.number}: {c.verdict:12}  {c.statement}  {c.headline}  [{c.evidence}]"
             for c in report.claims]
     out += ["", f"report: {report.html}"]
     if report.logged:
@@ -362,10 +530,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                         help="where to write the files (default: <store dir>/reports/<parent "
                              "run id> beside a local SQLite store, else reports/<parent run id>)")
     parser.add_argument("--strict", action="store_true",
-                        help="exit 1 if a claim FAILs (N/A is not a failure)")
+                        help="exit 1 if a claim FAILs (INCONCLUSIVE and N/A are not failures)")
     parser.add_argument("--accept-code-versions", action="store_true",
                         help="average in runs from another code version when their results "
                              "version matches (they are still listed)")
+    parser.add_argument("--rerun-timings", action="store_true", default=None,
+                        help="re-time here the runs in the table that another code version or "
+                             "host timed (default: as the sweep's rerun_timings says)")
     parser.add_argument("--no-log", action="store_true",
                         help="write the files only; do not log them to the parent run")
     parser.add_argument("--debug", action="store_true",
@@ -385,7 +556,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         report = report_for_sweep(tracking_uri, experiment, args.parent_run, out_dir=args.out,
                                   log=not args.no_log, echo=True,
-                                  accept_code_versions=args.accept_code_versions)
+                                  accept_code_versions=args.accept_code_versions,
+                                  rerun_timings=args.rerun_timings)
     except ReportError as err:
         print(f"table1: error: {one_line(err)}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -1,8 +1,12 @@
 """Table 1 as text: ours beside the paper's, as Markdown, CSV, LaTeX and plain columns.
 
-Our cells are mean ± sample std over the runs of a row (mazes × seeds); the paper's keep
-their uncertainty marks (``jobs.paper``). The header says which sweep the table comes from
-and, for a partial sweep, that it is partial and what was left out.
+Our cells are mean ± sample std over the runs of a row (mazes × seeds), then the 95%
+bootstrap interval of the mean in brackets (mazes resampled, ``jobs.stats``); the CPU cells
+count only runs timed by the sweep's code on its host. The ratios are paired by maze and
+seed: CPU/Q and PW/Fast CPU are geometric means of the per-maze ratios, Fast/PW total a
+ratio of the mean totals over the mazes both rows have, each with its bootstrap interval.
+The paper's cells keep their uncertainty marks (``jobs.paper``). The header says which sweep
+the table comes from and, for a partial sweep, that it is partial and what was left out.
 """
 
 from __future__ import annotations
@@ -13,8 +17,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from jobs import paper
-from jobs.stats import Row, Stat
+from jobs import paper, schema
+from jobs.stats import Ratio, Row, Stat, geometric_ratio, ratio_of_means
 
 DASH = "–"
 
@@ -36,26 +40,41 @@ def format_quantity(value: float) -> str:
     return f"{value / factor:.2f}{unit}"
 
 
-def format_stat(stat: Stat, kind: str = "perf") -> str:
-    """``41.60K ± 0.50K``, ``4.90M ± 0.27M``; CPU time as ``0.512 s ± 0.031 s`` or, under a
-    second, ``77.2 ms ± 6.3 ms``."""
+def format_stat(stat: Stat, kind: str = "perf", interval: bool = True) -> str:
+    """``41.60K ± 0.50K [41.38K, 41.82K]``, ``4.90M ± 0.27M [4.78M, 5.02M]``: mean ± sample
+    std, then the 95% interval of the mean (where there is one); CPU time as ``0.512 s ±
+    0.031 s`` or, under a second, ``77.2 ms ± 6.3 ms``."""
     if stat.n == 0 or math.isnan(stat.mean):
         return DASH
     if kind == "cpu":
         factor, unit = (1.0, " s") if abs(stat.mean) >= 1 else (1e-3, " ms")
         mean = stat.mean / factor
         digits = max(0, 2 - math.floor(math.log10(abs(mean)))) if mean else 2  # 3 significant
-        body = f"{mean:.{digits}f}{unit}"
-        spread = f"{stat.std / factor:.{digits}f}{unit}"
+
+        def show(x: float) -> str:
+            return f"{x / factor:.{digits}f}{unit}"
     else:
         factor, unit = _scale(stat.mean)
-        body = f"{stat.mean / factor:.2f}{unit}"
-        spread = f"{stat.std / factor:.2f}{unit}"
-    return body if math.isnan(stat.std) else f"{body} ± {spread}"
+
+        def show(x: float) -> str:
+            return f"{x / factor:.2f}{unit}"
+    body = show(stat.mean) if math.isnan(stat.std) else f"{show(stat.mean)} ± {show(stat.std)}"
+    if interval and not (math.isnan(stat.low) or math.isnan(stat.high)):
+        body += f" [{show(stat.low)}, {show(stat.high)}]"
+    return body
 
 
 def _ratio(x: float) -> str:
     return DASH if math.isnan(x) else f"{x:.2f}"
+
+
+def format_ratio(ratio: Ratio | None) -> str:
+    """``1.77 [1.65, 1.90]``, the value alone where there is no interval, or a dash."""
+    if ratio is None or math.isnan(ratio.value):
+        return DASH
+    if math.isnan(ratio.low) or math.isnan(ratio.high):
+        return _ratio(ratio.value)
+    return f"{ratio.value:.2f} [{ratio.low:.2f}, {ratio.high:.2f}]"
 
 
 @dataclass(frozen=True)
@@ -64,13 +83,21 @@ class TableLine:
 
     row: Row
     paper: paper.PaperRow | None
-    cpu_ratio_q: float  # our CPU time over Q-learning's
+    cpu_ratio_q: Ratio  # our CPU time over Q-learning's, paired by maze and seed
     paper_cpu_ratio_q: float
+    fast_over_pw_total: Ratio | None = None  # a Fast row: its total over PW's at its λ, β
+    pw_over_fast_cpu: Ratio | None = None  # a PW row: its CPU time over Fast's at its λ, β
+
+
+def _partner(rows: Sequence[Row], row: Row, algorithm: str) -> Row | None:
+    """The row of ``algorithm`` with row's λ and β (the other learner of the same setting)."""
+    return next((r for r in rows if r.algorithm == algorithm and r.lam == row.lam
+                 and math.isclose(r.beta, row.beta, abs_tol=1e-12)), None)
 
 
 def table_lines(rows: Sequence[Row]) -> list[TableLine]:
     """Pair each row with the paper's row of the same system, when the paper ran it with the
-    same β (a row of another β is not the paper's experiment)."""
+    same β (a row of another β is not the paper's experiment), and compute its paired ratios."""
     table = paper.load_table()
     q = next((r for r in rows if r.base_system == "Q-learning"), None)
     lines = []
@@ -78,14 +105,21 @@ def table_lines(rows: Sequence[Row]) -> list[TableLine]:
         theirs = table.get(row.base_system)
         if theirs is not None and not math.isclose(theirs.beta, row.beta, abs_tol=1e-12):
             theirs = None
-        ratio = row.cpu.mean / q.cpu.mean if q is not None and q.cpu.mean > 0 else math.nan
+        ratio = (geometric_ratio(row.paired(schema.M_CPU), q.paired(schema.M_CPU))
+                 if q is not None else Ratio.none())
         paper_ratio = paper.time_ratio_to_q(table, row.base_system) if theirs else math.nan
-        lines.append(TableLine(row, theirs, ratio, paper_ratio))
+        fast_pw = pw_fast = None
+        if row.algorithm == "fast" and (pw := _partner(rows, row, "pw")) is not None:
+            fast_pw = ratio_of_means(row.paired(schema.M_TOTAL), pw.paired(schema.M_TOTAL))
+        if row.algorithm == "pw" and (fast := _partner(rows, row, "fast")) is not None:
+            pw_fast = geometric_ratio(row.paired(schema.M_CPU), fast.paired(schema.M_CPU))
+        lines.append(TableLine(row, theirs, ratio, paper_ratio, fast_pw, pw_fast))
     return lines
 
 
 HEADERS = ("System", "Runs", "Final (ours)", "Final (paper)", "Total (ours)", "Total (paper)",
-           "CPU time (ours)", "CPU s (paper)", "CPU/Q (ours)", "CPU/Q (paper)")
+           "CPU time (ours)", "CPU s (paper)", "CPU/Q (ours)", "CPU/Q (paper)",
+           "Fast/PW total (ours)", "PW/Fast CPU (ours)")
 
 
 def display_cells(line: TableLine) -> list[str]:
@@ -95,7 +129,8 @@ def display_cells(line: TableLine) -> list[str]:
         format_stat(row.final), paper.format_cell(theirs.final, "final") if theirs else DASH,
         format_stat(row.total), paper.format_cell(theirs.total, "total") if theirs else DASH,
         format_stat(row.cpu, "cpu"), paper.format_cell(theirs.time, "time") if theirs else DASH,
-        _ratio(line.cpu_ratio_q), _ratio(line.paper_cpu_ratio_q),
+        format_ratio(line.cpu_ratio_q), _ratio(line.paper_cpu_ratio_q),
+        format_ratio(line.fast_over_pw_total), format_ratio(line.pw_over_fast_cpu),
     ]
 
 
@@ -123,7 +158,12 @@ def plain(lines: Sequence[TableLine]) -> str:
 
 CSV_COLUMNS = (
     "system", "base_system", "algorithm", "lambda", "beta", "n_runs", "n_mazes", "n_seeds",
-    "final_mean", "final_std", "total_mean", "total_std", "cpu_mean", "cpu_std", "cpu_ratio_q",
+    "final_mean", "final_std", "final_low", "final_high",
+    "total_mean", "total_std", "total_low", "total_high",
+    "cpu_n", "cpu_mean", "cpu_std", "cpu_low", "cpu_high",
+    "cpu_ratio_q", "cpu_ratio_q_low", "cpu_ratio_q_high",
+    "fast_pw_total_ratio", "fast_pw_total_ratio_low", "fast_pw_total_ratio_high",
+    "pw_fast_cpu_ratio", "pw_fast_cpu_ratio_low", "pw_fast_cpu_ratio_high",
     "optimum_mean", "updates_per_step_mean",
     "paper_final_mean", "paper_final_std", "paper_final_certain",
     "paper_total_mean", "paper_total_std", "paper_total_certain",
@@ -143,14 +183,19 @@ def records(lines: Sequence[TableLine]) -> list[dict]:
         record = {
             "system": row.system, "base_system": row.base_system, "algorithm": row.algorithm,
             "lambda": row.lam, "beta": row.beta, "n_runs": row.n_runs,
-            "n_mazes": row.n_mazes, "n_seeds": row.n_seeds,
-            "final_mean": row.final.mean, "final_std": row.final.std,
-            "total_mean": row.total.mean, "total_std": row.total.std,
-            "cpu_mean": row.cpu.mean, "cpu_std": row.cpu.std, "cpu_ratio_q": line.cpu_ratio_q,
+            "n_mazes": row.n_mazes, "n_seeds": row.n_seeds, "cpu_n": row.cpu.n,
             "optimum_mean": row.optimum.mean,
             "updates_per_step_mean": row.updates_per_step.mean,
             "paper_cpu_ratio_q": line.paper_cpu_ratio_q,
         }
+        for name, stat in (("final", row.final), ("total", row.total), ("cpu", row.cpu)):
+            record |= {f"{name}_mean": stat.mean, f"{name}_std": stat.std,
+                       f"{name}_low": stat.low, f"{name}_high": stat.high}
+        for name, ratio in (("cpu_ratio_q", line.cpu_ratio_q),
+                            ("fast_pw_total_ratio", line.fast_over_pw_total),
+                            ("pw_fast_cpu_ratio", line.pw_over_fast_cpu)):
+            ratio = ratio or Ratio.none()
+            record |= {name: ratio.value, f"{name}_low": ratio.low, f"{name}_high": ratio.high}
         for kind in ("final", "total", "time"):
             cell = getattr(theirs, kind) if theirs else None
             record[f"paper_{kind}_mean"] = cell.mean if cell else math.nan

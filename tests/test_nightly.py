@@ -1,8 +1,10 @@
 """jobs.nightly without servers: its options, its comparisons, and its fast failures.
 
-The comparisons are pure functions of two nights' Table 1 rows and claims, so each rule of
-the issue is checked on hand-made rows: a total that moved, a claim that flipped, a CPU
-ratio that grew, runs that went missing, and no previous nightly at all.
+The comparisons are pure functions of two nights' Table 1 rows (with their runs, by maze and
+seed) and claims, so each rule of the issue is checked on hand-made rows: a total that moved
+significantly beyond the tolerance (and one that moved as much, but not significantly), a
+claim that flipped or turned INCONCLUSIVE, a CPU ratio that grew, runs that went missing,
+too few mazes to judge, and no previous nightly at all.
 """
 
 from __future__ import annotations
@@ -16,9 +18,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from jobs import nightly
+from jobs import nightly, schema
 from jobs.claims import Claim
 from jobs.errors import UserError
 from jobs.nightly import Finding, Night, Options, compare
@@ -28,14 +31,32 @@ from jobs.stats import Row, Stat
 OPTS = Options(total_tolerance=0.02, cpu_tolerance=0.25, min_cpu_s=0.05,
                claims_must_hold=(5, 6, 7),
                baseline=None, date="2026-01-02", out_dir=None)
+PATTERN = np.random.default_rng(7).standard_normal(20)  # each maze's own level
 
 
 def row(system: str, total: float, cpu: float, n: int = 20, algorithm: str = "fast",
-        lam: float = 0.9) -> Row:
+        lam: float = 0.9, totals=None, cpus=None) -> Row:
+    """A row of n runs (one a maze, seed 0): totals and CPU times spread 5% over the mazes
+    by one pattern (the same mazes are hard for every row and night), or as given."""
+    totals = total * (1 + 0.05 * PATTERN[:n]) if totals is None else np.asarray(totals)
+    cpus = cpu * (1 + 0.05 * PATTERN[:n]) if cpus is None else np.asarray(cpus)
+    samples = {schema.M_TOTAL: tuple((i, 0, float(v)) for i, v in enumerate(totals)),
+               schema.M_CPU: tuple((i, 0, float(v)) for i, v in enumerate(cpus))}
     stat = lambda mean: Stat(mean, 0.1 * abs(mean), n)  # noqa: E731
     return Row(system=system, base_system=system, algorithm=algorithm, lam=lam, beta=0.2,
-               n_runs=n, n_mazes=n, n_seeds=1, final=stat(40_000.0), total=stat(total),
-               cpu=stat(cpu), optimum=stat(41_500.0), updates_per_step=stat(13.0))
+               n_runs=n, n_mazes=n, n_seeds=1, final=stat(40_000.0),
+               total=Stat.of(totals), cpu=Stat.of(cpus), optimum=stat(41_500.0),
+               updates_per_step=stat(13.0), samples=samples)
+
+
+def scaled(r: Row, total: float = 1.0, cpu: float = 1.0, noise: float = 0.0) -> Row:
+    """``r`` with every run's total times ``total`` (plus per-maze noise of that fraction)
+    and CPU time times ``cpu``."""
+    totals = np.array([v for _, _, v in r.samples[schema.M_TOTAL]])
+    cpus = np.array([v for _, _, v in r.samples[schema.M_CPU]])
+    jitter = noise * np.random.default_rng(3).standard_normal(totals.size)
+    return row(r.system, 0.0, 0.0, n=r.n_runs, algorithm=r.algorithm, lam=r.lam,
+               totals=totals * (total + jitter), cpus=cpus * cpu)
 
 
 def claim(number: int, verdict: str) -> Claim:
@@ -108,6 +129,14 @@ def test_by_default_every_claim_must_hold():
     assert len(regressions(compare(now, night("before"), all_claims))) == 1
 
 
+def test_a_required_claim_that_turned_inconclusive_is_reported_not_a_regression():
+    now = night(claims=[claim(n, "INCONCLUSIVE" if n == 6 else "PASS") for n in range(1, 8)])
+    findings = compare(now, night("before"), OPTS)
+    assert regressions(findings) == []
+    assert any("claim 6 is INCONCLUSIVE (was PASS)" in f.text and "not a regression" in f.text
+               for f in findings), findings
+
+
 def test_a_claim_that_recovered_is_a_note():
     before = night("before", claims=[claim(n, "FAIL" if n == 3 else "PASS") for n in range(1, 8)])
     findings = compare(night(), before, OPTS)
@@ -117,48 +146,84 @@ def test_a_claim_that_recovered_is_a_note():
 @pytest.mark.parametrize("factor", [1.03, 0.97])
 def test_a_total_that_moved_beyond_the_tolerance_either_way_is_a_regression(factor):
     now = night()
-    now.rows[1] = replace(now.rows[1], total=Stat(9.2e6 * factor, 1e5, 20))
+    now.rows[1] = scaled(now.rows[1], total=factor)
     found = regressions(compare(now, night("before"), OPTS))
     assert len(found) == 1 and found[0].kind == "total" and "Fast Q(0.9)" in found[0].text
+    assert "significantly beyond the tolerance ±2.0%" in found[0].text, found[0].text
 
 
 def test_a_total_within_the_tolerance_is_not_a_regression():
     now = night()
-    now.rows[1] = replace(now.rows[1], total=Stat(9.2e6 * 1.019, 1e5, 20))
+    now.rows[1] = scaled(now.rows[1], total=1.019)
     assert regressions(compare(now, night("before"), OPTS)) == []
+
+
+def test_a_move_beyond_the_tolerance_that_is_not_significant_is_a_note():
+    """The mean moved 3%, but the runs moved between about -7% and +13%: the 95% interval
+    of the paired change reaches inside ±2%, so it is reported, not a regression."""
+    now = night()
+    now.rows[1] = scaled(now.rows[1], total=1.03, noise=0.05)
+    findings = compare(now, night("before"), OPTS)
+    assert regressions(findings) == [], regressions(findings)
+    note = next(f for f in findings if f.kind == "total")
+    assert "not significantly, not a regression" in note.text, note.text
+
+
+def test_too_few_mazes_are_noted_not_judged():
+    small = [r for r in (row("Q-learning", 4.9e6, 1.0, n=3, algorithm="q", lam=0.0),
+                         row("Fast Q(0.9)", 9.2e6, 1.3, n=3))]
+    now = night(rows=[small[0], scaled(small[1], total=1.2)])
+    findings = compare(now, night("before", rows=small), OPTS)
+    assert regressions(findings) == []
+    assert any("only 3 paired maze(s), not judged" in f.text for f in findings), findings
 
 
 def test_tolerance_zero_flags_any_change_and_nothing_else():
     zero = replace(OPTS, total_tolerance=0.0)
     assert regressions(compare(night(), night("before"), zero)) == []
     now = night()
-    now.rows[2] = replace(now.rows[2], total=Stat(9.4e6 + 1, 1e5, 20))
+    now.rows[2] = scaled(now.rows[2], total=1 + 1e-7)
     assert [f.kind for f in regressions(compare(now, night("before"), zero))] == ["total"]
 
 
 def test_a_cpu_ratio_that_grew_beyond_the_tolerance_is_a_regression():
     now = night()
-    now.rows[1] = replace(now.rows[1], cpu=Stat(1.3 * 1.3, 0.1, 20))  # 1.3x -> 1.69x Q's time
+    now.rows[1] = scaled(now.rows[1], cpu=1.3)  # 1.3x -> 1.69x Q's time
     found = regressions(compare(now, night("before"), OPTS))
     assert len(found) == 1 and found[0].kind == "cpu" and "Fast Q(0.9)" in found[0].text
+
+
+def test_a_cpu_ratio_that_grew_within_the_tolerance_is_not_a_regression():
+    now = night()
+    now.rows[1] = scaled(now.rows[1], cpu=1.2)
+    assert regressions(compare(now, night("before"), OPTS)) == []
 
 
 def test_a_slower_machine_is_not_a_cpu_regression():
     """Every row twice as slow: the ratios to Q-learning are unchanged."""
     now = night()
-    now.rows[:] = [replace(r, cpu=Stat(2 * r.cpu.mean, 0.1, 20)) for r in now.rows]
+    now.rows[:] = [scaled(r, cpu=2.0) for r in now.rows]
+    assert regressions(compare(now, night("before"), OPTS)) == []
+
+
+def test_slow_mazes_shared_by_every_row_are_not_a_cpu_regression():
+    """Q-learning and Fast Q(λ) both 1.8x slower on 4 mazes tonight (a busy core): the
+    per-maze ratios are unchanged, though the mean times moved."""
+    slow = np.where(np.arange(20) % 5 == 0, 1.8, 1.0)
+    now = night()
+    now.rows[:] = [row(r.system, 0, 0, algorithm=r.algorithm, lam=r.lam,
+                       totals=[v for _, _, v in r.samples[schema.M_TOTAL]],
+                       cpus=np.array([v for _, _, v in r.samples[schema.M_CPU]])
+                       * (slow if r.algorithm != "pw" else 1.0)) for r in now.rows]
     assert regressions(compare(now, night("before"), OPTS)) == []
 
 
 def test_runs_too_short_to_time_are_not_compared_for_cpu():
     """A smoke preset's runs take milliseconds: their CPU ratios are timer noise."""
-    def tiny(rows, factor):
-        return [replace(r, cpu=Stat(r.cpu.mean * factor, 0.0, 20)) for r in rows]
-
     now, before = night(), night("before")
-    now.rows[:] = tiny(now.rows, 1e-3)
-    before.rows[:] = tiny(before.rows, 1e-3)
-    now.rows[1] = replace(now.rows[1], cpu=Stat(1.3e-3 * 3, 0.0, 20))  # 3x: noise at 1 ms
+    now.rows[:] = [scaled(r, cpu=1e-3) for r in now.rows]
+    before.rows[:] = [scaled(r, cpu=1e-3) for r in before.rows]
+    now.rows[1] = scaled(now.rows[1], cpu=3.0)  # 3x: noise at 1 ms
     findings = compare(now, before, OPTS)
     assert regressions(findings) == []
     assert any("CPU-time ratios not compared" in f.text for f in findings)
@@ -166,7 +231,7 @@ def test_runs_too_short_to_time_are_not_compared_for_cpu():
 
 def test_a_faster_system_is_not_a_regression():
     now = night()
-    now.rows[2] = replace(now.rows[2], cpu=Stat(2.0, 0.1, 20))
+    now.rows[2] = scaled(now.rows[2], cpu=0.4)
     assert regressions(compare(now, night("before"), OPTS)) == []
 
 
@@ -211,14 +276,15 @@ def test_a_changed_grid_is_noted():
 
 def test_the_summary_says_regression_or_ok_and_what_it_compared_with():
     now = night()
-    now.rows[1] = replace(now.rows[1], total=Stat(1e6, 1e5, 20))
+    now.rows[1] = scaled(now.rows[1], total=1e6 / 9.2e6)
     findings = compare(now, night("before"), OPTS)
     text = nightly.summary_markdown(now, night("before"), findings, OPTS, preset="smoke",
                                     experiment="qlambda-nightly", tracking_uri="sqlite:///x",
                                     baseline_note="nightly `before` of 2026-01-01")
     assert text.startswith("# Nightly 2026-01-02: REGRESSION (1)")
     assert "total performance of Fast Q(0.9) moved" in text and "nightly `before`" in text
-    assert "| Fast Q(0.9) | 20 | 1e+06 | 9.2e+06 |" in text
+    line = next(ln for ln in text.splitlines() if ln.startswith("| Fast Q(0.9) | 20 |"))
+    assert "| -89.1% [-9" in line, line
     ok = nightly.summary_markdown(night(), None, [], OPTS, preset="smoke", experiment="e",
                                   tracking_uri="u", baseline_note="the paper alone")
     assert ok.startswith("# Nightly 2026-01-02: OK") and "- none" in ok
@@ -226,7 +292,8 @@ def test_the_summary_says_regression_or_ok_and_what_it_compared_with():
 
 def test_cpu_ratios_are_relative_to_q_learning():
     ratios = nightly.cpu_ratios(night().rows)
-    assert ratios == {"Fast Q(0.9)": 1.3, "PW Q(0.9)": 5.0}
+    assert ratios.keys() == {"Fast Q(0.9)", "PW Q(0.9)"}
+    assert math.isclose(ratios["Fast Q(0.9)"], 1.3) and math.isclose(ratios["PW Q(0.9)"], 5.0)
     assert nightly.cpu_ratios(night().rows[1:]) == {}
 
 
@@ -241,7 +308,7 @@ def test_the_nightly_composes_the_sweep_config_with_its_own_defaults():
     assert sweep.tracking.experiment == "qlambda-nightly"
     assert opts.claims_must_hold == (5, 7) and opts.date == "2026-03-04"
     default_sweep, default_opts = nightly.load([])
-    assert default_sweep.preset == "table1" and default_opts.claims_must_hold == (1, 2, 5, 6, 7)
+    assert default_sweep.preset == "table1" and default_opts.claims_must_hold == (1, 2, 3, 5, 6)
     assert default_opts.date == time.strftime("%Y-%m-%d")
 
 
@@ -317,13 +384,13 @@ def test_help_lists_the_nightly_options(tmp_path):
 
 def test_nan_totals_count_as_moved():
     now = night()
-    now.rows[1] = replace(now.rows[1], total=Stat(math.nan, math.nan, 0))
+    now.rows[1] = replace(now.rows[1], total=Stat(math.nan, math.nan, 0), samples={})
     assert any(f.kind == "total" for f in regressions(compare(now, night("before"), OPTS)))
 
 
 def test_without_q_learning_cpu_is_not_compared_and_it_says_so():
     now, before = night(rows=night().rows[1:]), night("before", rows=night().rows[1:])
-    now.rows[0] = replace(now.rows[0], cpu=Stat(100.0, 0.1, 20))
+    now.rows[0] = scaled(now.rows[0], cpu=70.0)
     findings = compare(now, before, OPTS)
     assert regressions(findings) == []
     assert any("no Q-learning row" in f.text for f in findings)

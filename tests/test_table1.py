@@ -397,11 +397,16 @@ def chromium() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-@pytest.mark.skipif(chromium() is None, reason="no Chromium installed: apt-get install -y "
-                    "chromium (Debian's package) to render the HTML report")
+IN_CI = os.environ.get("CI") == "true"  # CI must render the report: no Chromium, a failure
+
+
+@pytest.mark.skipif(chromium() is None and not IN_CI, reason="no Chromium installed: apt-get "
+                    "install -y chromium (Debian's package) to render the HTML report")
 def test_html_report_renders_in_headless_chromium(complete_report, tmp_path):
     from matplotlib import image
 
+    assert chromium() is not None, ("CI=true but no Chromium on PATH: apt-get install -y "
+                                    "chromium (.ci/run does) to render the HTML report")
     shot = tmp_path / "shot.png"
     done = subprocess.run(
         [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
