@@ -5,6 +5,18 @@ Runs ``python -m jobs.sweep`` exactly as a user would (default: the full Table 1
 directory, and prints the wall time of the whole command and where it went, from the
 numbers the sweep records on its parent run. Target: under 3 minutes on a 2-core laptop.
 Run it on a quiet machine; ``--keep DIR`` keeps the store for a look in the MLflow UI.
+
+It also reports the parallel efficiency of the run phase (target: at least 0.9):
+
+    efficiency = sum of the runs' CPU seconds / (workers x wall seconds of the run phase)
+
+where a run's CPU seconds are its own thread-CPU time (the learning loop; what Table 1
+reports), and the run phase lasts from the first run handed to an actor until the last
+result is recorded in MLflow: Ray's start, the kernels' warm-up, the imports and the
+Table 1 report are outside it. 1.0 is every worker computing a run all the time; what is
+missing went to the driver (dispatching, MLflow writes: its CPU is shown), Ray's own
+processes, per-run overhead in the actors (mazes, results), other programs on the machine,
+and idle workers at the end.
 """
 
 from __future__ import annotations
@@ -16,6 +28,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from mlflow.tracking import MlflowClient
 
 from jobs import schema
 
@@ -36,8 +50,6 @@ def latest_sweep(client, experiment_id: str):
 
 
 def parent_numbers(store: Path) -> dict[str, float]:
-    from mlflow.tracking import MlflowClient
-
     client = MlflowClient(tracking_uri=f"sqlite:///{store / 'mlflow.db'}")
     exp = client.get_experiment_by_name(schema.DEFAULT_EXPERIMENT)
     run = latest_sweep(client, exp.experiment_id)
@@ -67,11 +79,41 @@ def main(argv: list[str] | None = None) -> int:
           f"{n.get('ray_start_s', 0):.1f} s, first warm worker "
           f"{n.get('workers_ready_s', 0):.1f} s, "
           f"MLflow writes {n.get('tracking_write_s', 0):.1f} s")
+    print(f"bench:   kernels: compiled by the driver in {n.get('kernels_compile_s', 0):.1f} s "
+          f"(0: loaded from the cache), loaded by the first worker in "
+          f"{n.get('workers_warm_s', 0):.1f} s")
     print(f"bench:   CPU of the runs themselves: {n.get('runs_cpu_s', 0):.1f} s over "
           f"{params.get('workers', '?')} workers")
     print(f"bench:   startup + imports + Table 1 report: {wall - sweep_wall:.1f} s")
-    print(f"bench: target < 180 s: {'MET' if wall < 180 else 'MISSED'}")
+    efficiency = parallel_efficiency(n, params)
+    nan = float("nan")
+    phase, machine = n.get("run_phase_s", nan), n.get("machine_cpu_s", nan)
+    runs, actors = n.get("runs_cpu_s", 0.0), n.get("actors_cpu_s", nan)
+    driver, ray_own = n.get("driver_cpu_s", nan), n.get("ray_cpu_s", nan)
+    print(f"bench: run phase (first run handed to a worker .. last result recorded): "
+          f"{phase:.1f} s wall; in it the machine's {os.cpu_count()} cores were busy "
+          f"{machine:.1f} of {os.cpu_count() * phase:.1f} CPU-s: the runs {runs:.1f}, the "
+          f"actors around their runs {actors - runs:.1f}, the driver {driver:.1f}, Ray's "
+          f"own processes {ray_own:.1f}, other programs {machine - actors - driver - ray_own:.1f}")
+    print(f"bench: parallel efficiency = run CPU / (workers x run phase) = "
+          f"{n.get('runs_cpu_s', 0):.1f} / ({params.get('workers', '?')} x "
+          f"{n.get('run_phase_s', float('nan')):.1f}) = {efficiency:.3f} "
+          f"(target >= 0.9: {'MET' if efficiency >= 0.9 else 'MISSED'})")
+    print(f"bench: wall time target < 180 s: {'MET' if wall < 180 else 'MISSED'}")
     return 0
+
+
+def parallel_efficiency(metrics: dict[str, float], params: dict[str, str]) -> float:
+    """Sum of the runs' CPU seconds / (workers x wall seconds of the run phase); NaN when
+    the sweep recorded no run phase (nothing ran)."""
+    try:
+        workers = int(params.get("workers", 0))
+    except (TypeError, ValueError):
+        workers = 0
+    phase = metrics.get("run_phase_s", 0.0)
+    if workers <= 0 or not phase:
+        return float("nan")
+    return metrics.get("runs_cpu_s", 0.0) / (workers * phase)
 
 
 if __name__ == "__main__":

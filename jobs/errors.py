@@ -2,8 +2,10 @@
 
 A user who mistypes an override should read one line that names the problem, not a traceback.
 Code raises ``UserError`` for anything the user can fix (bad config, unreachable tracking
-store, cluster that does not answer); ``cli_errors`` turns it, and any unexpected exception,
-into a single line on stderr and an exit code. ``debug=true`` on the command line, ``--debug``
+store, cluster that does not answer) and ``SetupError`` for a machine that cannot run the
+sweep (kernels numba cannot compile, a local Ray that does not start or dies);
+``cli_errors`` turns them, and any unexpected exception, into a single line on stderr and an
+exit code. ``debug=true`` on the command line, ``--debug``
 or the env QLAMBDA_DEBUG=1 shows the traceback instead.
 """
 
@@ -17,7 +19,7 @@ from collections.abc import Callable
 EXIT_OK = 0
 EXIT_RUNS_FAILED = 1  # the sweep ran, but some runs failed (they are listed)
 EXIT_USAGE = 2  # bad input: nothing was started, nothing written
-EXIT_INTERNAL = 3  # a bug or an environment problem we did not anticipate
+EXIT_INTERNAL = 3  # a bug, or an environment that cannot run the sweep (SetupError)
 EXIT_SIGINT = 130  # interrupted (Ctrl-C); the next invocation resumes
 EXIT_SIGTERM = 143
 
@@ -26,6 +28,11 @@ DEBUG_ENV = "QLAMBDA_DEBUG"
 
 class UserError(Exception):
     """A problem the user can fix; its message is the whole story (one line)."""
+
+
+class SetupError(Exception):
+    """This machine cannot run the sweep: numba cannot compile a kernel, the local Ray did not
+    start or died. The message names the cause and the log to read (one line, exit 3)."""
 
 
 class RunsFailed(Exception):
@@ -59,6 +66,11 @@ def cli_errors(main: Callable[[list[str]], int], argv: list[str], prog: str) -> 
             traceback.print_exc()
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
+    except SetupError as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"{prog}: error: {one_line(exc, limit=1000)}", file=sys.stderr)
+        return EXIT_INTERNAL
     except RunsFailed as exc:
         print(f"{prog}: {one_line(exc, limit=4000)}", file=sys.stderr)
         return EXIT_RUNS_FAILED

@@ -12,79 +12,240 @@ Before a point is started its child run is created and checked as a claim (``Tra
 if another driver running an overlapping grid holds the point, our claim is withdrawn and the
 point waits; it is counted as done elsewhere once that run FINISHED, and taken back if the
 other driver dies or gives up. So two drivers on one grid leave one FINISHED run per point.
+
+Runs are dispatched longest first (``run_cost``), so the sweep does not end with one actor
+busy on a long run and the others idle. An actor is placed (its process is up: what
+``cluster.start_timeout_s`` bounds) and then warms its kernels in a call of its own, which has
+no timeout: a compile that fails is a SetupError, never a timeout. A local Ray whose raylet
+exits is noticed within a second (``RayCluster.check``), started once more, and if it dies
+again the sweep stops with Ray's own cause and the log to read.
 """
 
 from __future__ import annotations
 
 import collections
+import contextlib
+import logging
+import math
+import os
+import re
 import signal
 import socket
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
-from jobs.errors import UserError
+import ray
+
+try:  # Ray's private helper (it may move): where a local Ray keeps its sessions
+    from ray._common.utils import get_default_ray_temp_dir
+except ImportError:
+    get_default_ray_temp_dir = None
+
+from jobs.errors import SetupError, UserError
 from jobs.grid import ClusterOptions, RunSpec
 from jobs.spool import Spool
 from jobs.tracking import FAILED, FINISHED, HEARTBEAT_S, KILLED, Tracker
+from qlambda import KernelCompileError
 
 WAIT_S = 0.25  # the loop's tick: how fast it notices a signal with nothing finishing
 DEFERRED_POLL_S = 1.0  # how often points another driver holds are looked at again
 RIVALS_POLL_S = 2.0  # how often a driver alone looks for another sweep on its experiment
+RESTARTS = 1  # a local Ray that fails to start, or dies, is started once more
+NODE_POLL_S = 1.0  # how often Ray is asked whether the local node lives (no raylet to watch)
+WARM_NOTICE_S = 2.0  # a first warm-up longer than this is announced (the workers compile)
+
+
+def say(message: str, end: str = "\n") -> None:
+    """A progress line on stderr (the sweep's stdout is its report)."""
+    print(message, end=end, file=sys.stderr, flush=True)
 
 
 # --- the cluster -------------------------------------------------------------------------
 class RayCluster:
-    """ray.init for the sweep, or the Ray already initialized by the caller (tests, notebooks)."""
+    """ray.init for the sweep, or the Ray already initialized by the caller (tests, notebooks).
+
+    A local Ray is watched: ``check`` raises RayDied within a second of its raylet exiting,
+    and ``restart`` starts a fresh one (the sweep does it once, RESTARTS)."""
 
     def __init__(self, opts: ClusterOptions):
         self.opts = opts
         self.owned = False
         self.start_seconds = 0.0
+        self.restarts = 0
+        self.logs: Path | None = None  # the local Ray's log folder
+        self._raylet = None  # the local raylet's process (a Popen), when this process has it
+        self._node_id: str | None = None
+        self._polled = float("-inf")
 
     def __enter__(self) -> RayCluster:
-        import ray
-
         started = time.perf_counter()
         if not ray.is_initialized():
-            self._connect(ray)
+            self._connect()
             self.owned = True
+        self._watch()
         self.start_seconds = time.perf_counter() - started
         return self
 
-    def _connect(self, ray) -> None:
-        import logging
-
+    def _connect(self) -> None:
         opts = self.opts
-        common = dict(logging_level=logging.WARNING, log_to_driver=True)
         if opts.is_local:
-            import os
-
-            ray.init(address="local", num_cpus=opts.num_cpus or os.cpu_count() or 1,
-                     include_dashboard=opts.dashboard, **common)
+            self._start_local()
             return
         probe_address(opts.address, opts.connect_timeout_s)
         try:
-            ray.init(address=opts.address, **common)
+            ray.init(address=opts.address, logging_level=logging.WARNING, log_to_driver=True)
         except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
             raise UserError(f"cluster.address={opts.address}: cannot join the Ray cluster "
                             f"({type(exc).__name__}: {_first_line(exc)})") from exc
 
+    def _start_local(self) -> None:
+        """ray.init of a private local Ray, tried once more if it fails (it sometimes does on
+        a loaded machine: "The current node timed out during startup")."""
+        opts = self.opts
+        for attempt in range(1 + RESTARTS):
+            try:
+                ray.init(address="local", num_cpus=opts.num_cpus or os.cpu_count() or 1,
+                         include_dashboard=opts.dashboard, logging_level=logging.WARNING,
+                         log_to_driver=True)
+                return
+            except Exception as exc:  # noqa: BLE001 - Ray raises bare Exceptions here
+                cause = f"{type(exc).__name__}: {_first_line(exc)}"
+                with contextlib.suppress(Exception):
+                    ray.shutdown()
+                if attempt == RESTARTS:
+                    raise SetupError(
+                        f"the local Ray did not start, twice ({cause}); read the logs in "
+                        f"{session_logs()} (raylet.out, gcs_server.out)") from exc
+                say(f"the local Ray did not start ({cause}); starting it once more")
+
+    def _watch(self) -> None:
+        """Note what ``check`` watches: the raylet process (if this process started it) or
+        the node, and the log folder."""
+        self._raylet, self.logs, self._node_id = None, None, None
+        if not self.opts.is_local:
+            return
+        node = getattr(ray._private.worker, "_global_node", None)  # Ray's private API: guarded
+        with contextlib.suppress(Exception):
+            self.logs = Path(node.get_logs_dir_path())
+        with contextlib.suppress(Exception):
+            self._raylet = node.all_processes["raylet"][0].process
+        with contextlib.suppress(Exception):
+            self._node_id = ray.get_runtime_context().get_node_id()
+
+    def check(self) -> None:
+        """Raise RayDied if the local Ray's raylet has exited (a cluster: never)."""
+        if not self.opts.is_local or not ray.is_initialized():
+            return
+        cause = None
+        if self._raylet is not None:
+            code = self._raylet.poll()
+            if code is not None:
+                cause = f"its raylet (pid {self._raylet.pid}) {_exit_status(code)}"
+        elif self._node_id and time.monotonic() - self._polled >= NODE_POLL_S:
+            self._polled = time.monotonic()
+            with contextlib.suppress(Exception):  # a GCS that does not answer: ray.wait tells
+                alive = {n["NodeID"]: n["Alive"] for n in ray.nodes()}
+                if not alive.get(self._node_id, True):
+                    cause = "Ray marked the local node dead"
+        if cause is not None:
+            raise RayDied(cause, self.logs, self.restarts)
+
+    def processes(self) -> dict[int, float]:
+        """CPU seconds so far of every process of the local Ray this process started: its
+        node's (raylet, GCS, log monitor, ...) and the raylet's children (its agents, and
+        the workers: the actors). {} on a cluster, or without Linux's /proc."""
+        if self._raylet is None:
+            return {}
+        table = _process_table()
+        node = getattr(ray._private.worker, "_global_node", None)
+        pids = {info.process.pid for infos in getattr(node, "all_processes", {}).values()
+                for info in infos}
+        pids |= {pid for pid, (ppid, _) in table.items() if ppid == self._raylet.pid}
+        return {pid: table[pid][1] for pid in pids if pid in table}
+
+    def restart(self) -> None:
+        """A fresh local Ray in place of the one that died."""
+        self.restarts += 1
+        started = time.perf_counter()
+        with contextlib.suppress(Exception):
+            ray.shutdown()
+        self._start_local()
+        self._watch()
+        self.start_seconds += time.perf_counter() - started
+
     def workers(self) -> int:
         """Actors to start: cluster.num_workers, else one per CPU Ray knows of."""
-        import ray
-
         if self.opts.num_workers:
             return self.opts.num_workers
         return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
     def __exit__(self, *exc: Any) -> None:
         if self.owned:
-            import ray
-
             ray.shutdown()
+
+
+class RayDied(SetupError):
+    """The local Ray's raylet exited: the message says how, Ray's own account of why (the
+    last error in its log) and the log to read."""
+
+    def __init__(self, cause: str, logs: Path | None, restarts: int = 0):
+        self.cause, self.logs = cause, logs
+        log = logs / "raylet.out" if logs else session_logs() / "raylet.out"
+        told = raylet_error(log)
+        agent = re.search(r"agent_name = (\w+)", told or "")  # the raylet follows its agents
+        read = f"{log} and {log.parent / agent.group(1)}.log" if agent else str(log)
+        again = " again, after a restart" if restarts else ""
+        super().__init__(f"the local Ray died{again}: {cause}"
+                         f"{f' ({told})' if told else ''}; read {read}")
+
+
+def _ray_temp_dir() -> Path:
+    if get_default_ray_temp_dir is None:
+        base = os.environ.get("RAY_TMPDIR") or os.environ.get("TMPDIR") or "/tmp"
+        return Path(base) / "ray"
+    return Path(get_default_ray_temp_dir())
+
+
+def session_logs() -> Path:
+    """The log folder of the local Ray this process started last: Ray names a session after
+    the pid of the process that starts it (else the temp dir's session_latest)."""
+    temp = _ray_temp_dir()
+    mine = sorted(temp.glob(f"session_*_{os.getpid()}"), key=lambda p: p.stat().st_mtime)
+    return (mine[-1] if mine else temp / "session_latest") / "logs"
+
+
+_LOG_LINE = re.compile(r"^\[[^\]]* ([EF]) \d+ \d+\]\s*(?:\(raylet\)\s*)?(.*)$")
+
+
+def raylet_error(log: Path) -> str | None:
+    """Ray's own account of why its raylet stopped: the last fatal line of its log, else
+    the last error line (None: nothing readable)."""
+    try:
+        with open(log, "rb") as handle:
+            handle.seek(0, os.SEEK_END)
+            handle.seek(max(0, handle.tell() - 65536))
+            lines = handle.read().decode(errors="replace").splitlines()
+    except OSError:
+        return None
+    found = {}
+    for line in lines:
+        match = _LOG_LINE.match(line)
+        if match:
+            found[match.group(1)] = match.group(2).strip()
+    return found.get("F") or found.get("E")
+
+
+def _exit_status(code: int) -> str:
+    if code < 0:
+        with contextlib.suppress(ValueError):
+            return f"was killed by {signal.Signals(-code).name}"
+        return f"was killed by signal {-code}"
+    return f"exited with code {code}"
 
 
 def probe_address(address: str, timeout_s: float) -> None:
@@ -133,42 +294,50 @@ def _probe_gcs(address: str, hostport: str, timeout_s: float) -> None:
 @dataclass(eq=False)  # slots are compared by identity: a replaced actor is another slot
 class Slot:
     handle: Any
-    ready_ref: Any
+    placed_ref: Any  # ready(): the actor's process is up
+    ready_ref: Any  # warm(): its kernels are loaded (compiled by the first actor of a node)
+    placed: bool = False
     ready: bool = False
     inflight: int = 0
+    pid: int | None = None  # the actor's process, once placed
 
 
 _SHARED: dict[str, Any] = {}  # the one pool kept warm between sweeps in a caller's Ray
+Check = Callable[[], None]
 
 
 class WorkerPool:
-    def __init__(self, actor_cls: Any, size: int):
+    def __init__(self, actor_cls: Any, size: int, learners: list | tuple = ()):
         self.actor_cls = actor_cls
+        self.learners = list(learners)  # (name, options) whose kernels each actor warms
         self.slots = [self._spawn() for _ in range(size)]
         self.replaced = 0
         self.alive = True
         self.shared_key: Any = None
+        self.ready_seconds = 0.0  # the wait for the first warm actor (not overlapped)
+        self.warm_seconds = 0.0  # of which the wait for its kernels, once it was placed
 
     @classmethod
-    def acquire(cls, key: Any, make_actor_cls, size: int, shared: bool = False) -> WorkerPool:
-        """A pool of ``size`` actors. ``shared`` (Ray belongs to the caller: tests, notebooks):
-        reuse the warm pool of the previous sweep if it has the same worker class and size,
-        so a second sweep does not pay for compiling kernels again; kernels it lacks warm up
-        on first use (outside the timed blocks). At most one pool is kept: its actors hold
-        CPUs."""
-        import ray
-
+    def acquire(cls, key: Any, make_actor_cls, size: int, shared: bool = False,
+                learners: list | tuple = ()) -> WorkerPool:
+        """A pool of ``size`` actors warming the kernels of ``learners``. ``shared`` (Ray
+        belongs to the caller: tests, notebooks): reuse the warm pool of the previous sweep
+        if it has the same worker class and size, so a second sweep does not start its
+        actors again; its actors warm this sweep's learners (nothing to do if they are the
+        previous sweep's). At most one pool is kept: its actors hold CPUs."""
         # the driver's node id changes with every ray.init: a pool never outlives its Ray
         key = (key, size, ray.get_runtime_context().get_node_id())
         old = _SHARED.get("pool")
         if shared and old is not None and old.alive and old.shared_key == key:
+            old.learners = list(learners)
             for slot in old.slots:
                 slot.inflight = 0
+                slot.ready, slot.ready_ref = False, slot.handle.warm.remote(old.learners)
             return old
         if old is not None:
             old.shutdown()
             _SHARED.clear()
-        pool = cls(make_actor_cls(), size)
+        pool = cls(make_actor_cls(), size, learners)
         if shared:
             pool.shared_key = key
             _SHARED["pool"] = pool
@@ -181,11 +350,10 @@ class WorkerPool:
 
     def _spawn(self) -> Slot:
         handle = self.actor_cls.remote()
-        return Slot(handle, handle.ready.remote())
+        # two calls, run in order by the actor: its placement is timed, its warm-up is not
+        return Slot(handle, handle.ready.remote(), handle.warm.remote(self.learners))
 
     def replace(self, slot: Slot) -> Slot:
-        import ray
-
         try:
             ray.kill(slot.handle, no_restart=True)
         except Exception:  # noqa: BLE001 - it is gone already
@@ -196,47 +364,85 @@ class WorkerPool:
         return new
 
     def starting(self) -> dict[Any, Slot]:
+        """The warm-ups still under way, by their refs."""
         return {s.ready_ref: s for s in self.slots if not s.ready}
 
-    def wait_first_ready(self, timeout_s: float) -> None:
-        """Block until one actor has warmed up; a cluster without room fails here, before
-        the parent run exists."""
-        import ray
-
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+    def wait_first_ready(self, timeout_s: float, check: Check | None = None,
+                         loading: bool = False) -> None:
+        """Block until one actor is placed (within ``timeout_s``: a cluster without room
+        fails here, before the parent run exists), then until one has warmed its kernels
+        (no timeout: a compile takes what it takes, and one that fails raises SetupError).
+        ``check`` is called every second at most (RayCluster.check: a dead local Ray).
+        ``loading``: the driver compiled the kernels, the actors only load them."""
+        check = check or (lambda: None)
+        started = time.monotonic()
+        deadline = started + timeout_s
+        while not any(s.placed for s in self.slots):
+            check()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise UserError(f"no Ray worker started within cluster.start_timeout_s="
+                                f"{timeout_s:g} s (does the cluster have a free CPU?)")
+            pending = {s.placed_ref: s for s in self.slots if not s.placed}
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=min(1.0, left))
+            for ref in done:
+                self.mark_placed(pending[ref])
+        placed, noticed = time.monotonic(), False
+        while len(self.starting()) == len(self.slots):
+            check()
             pending = self.starting()
-            if len(pending) < len(self.slots):
-                return
-            done, _ = ray.wait(list(pending), num_returns=1,
-                               timeout=max(0.0, min(1.0, deadline - time.monotonic())))
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
             for ref in done:
                 self.mark_ready(pending[ref])
-        if len(self.starting()) == len(self.slots):
-            raise UserError(f"no Ray worker started within cluster.start_timeout_s="
-                            f"{timeout_s:g} s (does the cluster have a free CPU?)")
+            if not noticed and time.monotonic() - placed >= WARM_NOTICE_S \
+                    and len(self.starting()) == len(self.slots):
+                say("workers loading kernels ..." if loading else
+                    "workers compiling kernels (once per code version and node; the other "
+                    "workers wait, then load them) ...", end="")
+                noticed = True
+        self.warm_seconds = time.monotonic() - placed
+        self.ready_seconds = time.monotonic() - started
+        if noticed:
+            say(f" {self.warm_seconds:.0f} s")
+
+    def mark_placed(self, slot: Slot) -> None:
+        try:
+            identity = ray.get(slot.placed_ref)  # raises if the actor died starting
+        except ray.exceptions.RayError as exc:
+            self._replace_bounded(slot, exc)
+            return
+        slot.placed, slot.pid = True, identity.get("pid")
 
     def mark_ready(self, slot: Slot) -> bool:
-        """True if the actor came up; False if it died starting (it is replaced)."""
-        import ray
-
+        """True if the actor warmed up; False if it died (it is replaced). A warm-up that
+        raised (a kernel numba cannot compile, a node without qlambda) is a SetupError: it
+        would fail the same way on every actor."""
         try:
-            ray.get(slot.ready_ref)  # raises if the actor died starting
-        except ray.exceptions.RayError:
-            if self.replaced > 3 * len(self.slots) + 3:
-                raise
-            self.replace(slot)
+            ray.get(slot.ready_ref)
+        except ray.exceptions.RayTaskError as exc:
+            cause = getattr(exc, "cause", None) or exc
+            if isinstance(cause, KernelCompileError) or isinstance(exc, KernelCompileError):
+                raise SetupError(_first_line(cause)) from None
+            raise SetupError(f"a worker could not load the kernels: {type(cause).__name__}: "
+                             f"{_first_line(cause)}") from None
+        except ray.exceptions.RayError as exc:
+            self._replace_bounded(slot, exc)
             return False
+        if not slot.placed:
+            self.mark_placed(slot)  # done already: the actor ran its calls in order
         slot.ready = True
         return True
+
+    def _replace_bounded(self, slot: Slot, error: Exception) -> None:
+        if self.replaced > 3 * len(self.slots) + 3:
+            raise error
+        self.replace(slot)
 
     def idle_slot(self, cap: int) -> Slot | None:
         free = [s for s in self.slots if s.ready and s.inflight < cap]
         return min(free, key=lambda s: s.inflight) if free else None
 
     def shutdown(self) -> None:
-        import ray
-
         self.alive = False
         if _SHARED.get("pool") is self:
             _SHARED.clear()
@@ -249,7 +455,63 @@ class WorkerPool:
                 pass
 
 
+class Workers:
+    """The sweep's pool on its cluster: started, its first actor warm, and, if the local Ray
+    dies under it, started afresh once on a fresh Ray (``restart``)."""
+
+    def __init__(self, cluster: RayCluster, make_pool: Callable[[], WorkerPool],
+                 timeout_s: float):
+        self.cluster, self.make_pool, self.timeout_s = cluster, make_pool, timeout_s
+        self.loading = cluster.opts.is_local  # the driver compiled: the actors load
+        self.pool = make_pool()
+
+    def wait_first_ready(self) -> WorkerPool:
+        try:
+            self.pool.wait_first_ready(self.timeout_s, self.cluster.check, self.loading)
+        except RayDied as died:
+            return self.restart(died)
+        return self.pool
+
+    def restart(self, died: RayDied) -> WorkerPool:
+        """A fresh Ray and pool after ``died`` (once; a Ray of the caller's is not ours to
+        restart): raises it when that is not allowed, or RayDied again if it dies again."""
+        if not self.cluster.owned or self.cluster.restarts >= RESTARTS:
+            raise died
+        say(f"{died}; starting it once more")
+        self.pool.shutdown()
+        self.cluster.restart()
+        self.pool = self.make_pool()
+        self.pool.wait_first_ready(self.timeout_s, self.cluster.check, self.loading)
+        return self.pool
+
+
 # --- one sweep's loop --------------------------------------------------------------------------
+TRACED_STEPS_MAX = 100  # PW's traced SAPs counted at most this many steps back
+
+
+def run_cost(spec: RunSpec) -> float:
+    """A run's expected CPU in steps of Q-learning, to dispatch the longest runs first.
+
+    Per step: Q-learning 1; Fast Q(lambda) 2 (about the same at every lambda: Table 1);
+    PW Q(lambda) 1 + n / 4, with n the steps a trace takes to decay by gamma lambda below
+    the cutoff (at most TRACED_STEPS_MAX; a maze walk revisits its SAPs, so the traced ones
+    stop growing); naive Q(lambda) 1 + every SAP / 30. Measured (Table 1, 5M steps): Q
+    0.08 s, Fast 0.15 s, PW at lambda 0.5 0.2 s, 0.9 0.75 s, 0.99 2.3 s; the model gives
+    1, 2, 2.6, 11 and 26 times Q."""
+    gamma_lambda = spec.gamma * spec.lam
+    if spec.algorithm == "q" or gamma_lambda <= 0.0:
+        per_step = 1.0
+    elif spec.algorithm == "fast":
+        per_step = 2.0
+    elif spec.algorithm == "pw":
+        traced = (math.log(spec.cutoff) / math.log(gamma_lambda)
+                  if 0.0 < spec.cutoff < 1.0 and gamma_lambda < 1.0 else TRACED_STEPS_MAX)
+        per_step = 1.0 + min(traced, TRACED_STEPS_MAX) / 4
+    else:
+        per_step = 1.0 + 4 * spec.maze_size ** 2 / 30
+    return spec.steps * per_step
+
+
 @dataclass
 class Task:
     spec: RunSpec
@@ -275,6 +537,12 @@ class Outcome:
     retries: int = 0
     worker_deaths: int = 0
     cpu_seconds: float = 0.0
+    run_phase_s: float = 0.0  # from the first run handed to an actor to the last recorded
+    driver_cpu_s: float = 0.0  # the driver's own CPU seconds over the run phase
+    machine_cpu_s: float = float("nan")  # CPU seconds the whole machine was busy in it
+    actors_cpu_s: float = float("nan")  # of which the actors' processes (runs and around)
+    ray_cpu_s: float = float("nan")  # and the local Ray's own processes (raylet, GCS, ...)
+    ray_restarts: int = 0
     signal: int | None = None
 
 
@@ -312,8 +580,15 @@ class Executor:
     def __init__(self, *, pool: WorkerPool, tracker: Tracker, parent_id: str,
                  child_tags: dict[str, str], spool: Spool, max_retries: int,
                  inflight_per_worker: int, progress: Progress | None = None,
-                 rerun: bool = False):
+                 rerun: bool = False, check: Check | None = None,
+                 restart: Callable[[RayDied], WorkerPool] | None = None,
+                 processes: Callable[[], dict[int, float]] | None = None):
+        """``check`` raises RayDied if the local Ray died (called every tick); ``restart``
+        then gives a fresh pool on a fresh Ray (once), or raises. ``processes`` gives the
+        local Ray's processes' CPU seconds (RayCluster.processes), for the run phase's
+        account (Outcome)."""
         self.pool, self.tracker, self.parent_id = pool, tracker, parent_id
+        self.check, self.restart = check or (lambda: None), restart
         self.child_tags, self.spool = child_tags, spool
         self.max_attempts = 1 + max_retries
         self.cap = inflight_per_worker
@@ -329,6 +604,7 @@ class Executor:
         self._polled = self._beat = time.monotonic()
         self.concurrent = False  # another sweep is (or was) at work: check every claim
         self._rivals_polled = float("-inf")
+        self.phase = RunPhase(processes)
 
     # --- signals: the first stops the sweep cleanly, a second one forces it ------------
     def _on_signal(self, signum: int, frame: Any) -> None:
@@ -343,9 +619,9 @@ class Executor:
 
     # --- the loop -------------------------------------------------------------------------
     def run(self, specs: list[RunSpec]) -> Outcome:
-        import ray
-
-        self.queue.extend(Task(s) for s in specs)
+        # the longest runs first: the last to finish are then the shortest, and no actor
+        # idles at the end while another finishes a long one (ties keep the grid's order)
+        self.queue.extend(Task(s) for s in sorted(specs, key=run_cost, reverse=True))
         previous = self._install_signals()
         try:
             if self._poll_rivals():
@@ -354,26 +630,17 @@ class Executor:
                 # ours and our checks find it
                 time.sleep(RIVALS_POLL_S + 1.0)
             while (self.queue or self.inflight or self.deferred) and self._signal is None:
-                self._dispatch()
-                starting = self.pool.starting()
-                refs = list(self.inflight) + list(starting)
-                if refs:
-                    done, _ = ray.wait(refs, num_returns=1, timeout=WAIT_S)
-                else:  # only points another driver holds are left: wait for it
-                    done = []
-                    time.sleep(WAIT_S)
-                for ref in done:
-                    if ref in starting:
-                        self.pool.mark_ready(starting[ref])
-                    else:
-                        self._collect(ref)
-                self._tick()
+                try:
+                    self._step()
+                except RayDied as died:
+                    self._recover(died)
             if self._signal is not None:
                 self._stop()
         except BaseException:
             self._abandon()
             raise
         finally:
+            self.phase.end(self.out, {s.pid for s in self.pool.slots if s.pid})
             for signum, handler in previous.items():
                 signal.signal(signum, handler)
             self.spool.close()
@@ -381,6 +648,39 @@ class Executor:
                 self.progress.close()
         self.out.signal = self._signal
         return self.out
+
+    def _step(self) -> None:
+        """Dispatch, wait a tick (in ray.wait: the driver sleeps) for a result or an actor
+        warming up, record what arrived."""
+        self._dispatch()
+        starting = self.pool.starting()
+        refs = list(self.inflight) + list(starting)
+        if refs:
+            done, _ = ray.wait(refs, num_returns=1, timeout=WAIT_S)
+        else:  # only points another driver holds are left: wait for it
+            done = []
+            time.sleep(WAIT_S)
+        for ref in done:
+            if ref in starting:
+                self.pool.mark_ready(starting[ref])
+            else:
+                self._collect(ref)
+        self.check()
+        self._tick()
+
+    def _recover(self, died: RayDied) -> None:
+        """The local Ray died mid-sweep: a fresh Ray and pool (once, ``restart``), and the
+        runs that were on the dead one go first (their attempts not counted)."""
+        if self.restart is None:
+            raise died
+        lost = [task for task, _ in self.inflight.values()]
+        self.inflight.clear()
+        self.pool = self.restart(died)
+        self.restart = None
+        self.out.ray_restarts += 1
+        for task in lost:
+            task.attempts -= 1
+            self.queue.appendleft(task)
 
     def _tick(self) -> None:
         now = time.monotonic()
@@ -447,13 +747,12 @@ class Executor:
             if task.run_id is None and not self._claim(task):
                 continue  # another driver holds this point
             task.attempts += 1
+            self.phase.start()  # at the first run
             ref = slot.handle.run.remote(task.spec_dict)
             self.inflight[ref] = (task, slot)
             slot.inflight += 1
 
     def _collect(self, ref: Any) -> None:
-        import ray
-
         task, slot = self.inflight.pop(ref)
         slot.inflight -= 1
         try:
@@ -466,6 +765,8 @@ class Executor:
             return
         except ray.exceptions.RayTaskError as exc:
             cause = getattr(exc, "cause", None) or exc
+            if isinstance(cause, KernelCompileError):  # every run of its kernel would fail
+                raise SetupError(_first_line(cause)) from None
             self._retry(task, f"{type(cause).__name__}: {_first_line(cause)}", str(exc))
             return
         except ray.exceptions.RayError as exc:  # object lost, out of memory, ...: try again
@@ -501,8 +802,6 @@ class Executor:
     def _stop(self) -> None:
         """Interrupted: record results that already arrived, stop the actors, and mark every
         child run still open KILLED; their points are redone by the next invocation."""
-        import ray
-
         if self.inflight:
             done, _ = ray.wait(list(self.inflight), num_returns=len(self.inflight), timeout=0)
             for ref in done:
@@ -527,6 +826,61 @@ class Executor:
             except Exception:  # noqa: BLE001 - best effort on the way out
                 break
         self.open.clear()
+
+
+def machine_busy_s() -> float:
+    """CPU seconds this machine's cores have been busy since boot, all programs (Linux's
+    /proc/stat; NaN elsewhere): what a sweep's runs shared their cores with."""
+    try:
+        with open("/proc/stat") as stat:
+            fields = stat.readline().split()
+        user, nice, system, _idle, _iowait, irq, softirq, steal = map(int, fields[1:9])
+        return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError):
+        return float("nan")
+
+
+def _process_table() -> dict[int, tuple[int, float]]:
+    """pid -> (parent pid, CPU seconds so far) of every process (Linux's /proc; else {})."""
+    table = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    with contextlib.suppress(OSError):
+        for name in os.listdir("/proc"):
+            if not name.isdigit():
+                continue
+            try:
+                with open(f"/proc/{name}/stat") as stat:
+                    fields = stat.read().rsplit(")", 1)[1].split()
+                table[int(name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick)
+            except (OSError, ValueError, IndexError):  # gone meanwhile
+                continue
+    return table
+
+
+class RunPhase:
+    """The run phase (the first run handed to an actor .. the last result recorded) and
+    where the machine's CPU went in it: the driver, the local Ray's own processes, the
+    actors (their runs, and around them), the rest (other programs)."""
+
+    def __init__(self, processes: Callable[[], dict[int, float]] | None = None):
+        self.processes = processes or dict
+        self.started: tuple[float, float, float, dict[int, float]] | None = None
+
+    def start(self) -> None:
+        if self.started is None:
+            self.started = (time.perf_counter(), time.process_time(), machine_busy_s(),
+                            self.processes())
+
+    def end(self, out: Outcome, actor_pids: set[int]) -> None:
+        if self.started is None:
+            return
+        wall, cpu, machine, before = self.started
+        out.run_phase_s = time.perf_counter() - wall
+        out.driver_cpu_s = time.process_time() - cpu
+        out.machine_cpu_s = machine_busy_s() - machine
+        used = {pid: v - before.get(pid, 0.0) for pid, v in self.processes().items()}
+        out.actors_cpu_s = sum(v for pid, v in used.items() if pid in actor_pids)
+        out.ray_cpu_s = sum(v for pid, v in used.items() if pid not in actor_pids)
 
 
 def _first_line(exc: BaseException) -> str:

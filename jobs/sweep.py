@@ -8,8 +8,11 @@ MLflow in ``qlambda-runs/``). The order of events is the contract:
 2. probe the tracking store without writing; replay results a dead driver left in the spool;
    ask which run keys are FINISHED already, and plan: runs to start, runs to skip;
 3. (``--dry-run`` prints the plan and stops; with nothing to start no Ray is started)
-4. join or start Ray (a cluster that does not answer stops here), start the actors, create
-   store and experiment while they warm up, and only once one is warm create the parent run;
+4. on a local Ray, compile the kernels of the sweep's learners here, once, before any actor
+   starts (they load them from the kernel cache; a kernel that does not compile stops here,
+   exit 3); join or start Ray (a cluster that does not answer stops here; a local Ray that
+   fails to start or dies is started once more), start the actors, create store and
+   experiment while they warm up, and only once one is warm create the parent run;
 5. run, record, report (``jobs.table1`` if present), exit 0 / 1 (runs failed) / 130, 143.
 """
 
@@ -22,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from jobs.errors import SweepAborted, UserError, cli_errors, one_line
+from jobs.errors import SetupError, SweepAborted, UserError, cli_errors, one_line
 
 if TYPE_CHECKING:  # the core is imported when a sweep is validated, not for --help
     from jobs.grid import Plan, Sweep
@@ -209,18 +212,27 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
     if sweep.dry_run:
         print_plan(sweep, the_plan, tracker.uri, out)
         return 0
-    from jobs.executor import RayCluster
+    # here, not at the top: --help and bad input answer without importing Ray (0.5 s)
+    from jobs.executor import RayCluster, Workers
+    from jobs.worker import learners_of
 
+    learners = learners_of(the_plan.todo)
+    if the_plan.todo and sweep.cluster.is_local:
+        # once, here, before the actors start: they load what this wrote to the kernel cache
+        # (actors on a cluster warm up themselves, one compiling per node)
+        result["compile_s"] = compile_kernels(learners)
     cluster = RayCluster(sweep.cluster) if the_plan.todo else None
     with cluster or contextlib.nullcontext():
-        pool = _start_pool(sweep, cluster, worker_cls) if cluster else None
-        # the actors warm up (start a process, load the kernels) in their own processes
+        workers = Workers(cluster, lambda: _start_pool(sweep, cluster, worker_cls, learners),
+                          sweep.cluster.start_timeout_s) if cluster else None
+        # the actors start (a process each, then their kernels) in their own processes
         # meanwhile: opening a fresh store (importing MLflow, creating its tables) takes as long
         tracker.ensure_experiment()
-        if pool is not None:  # the wait for a warm actor that is left (no longer overlapped)
-            ready_from = time.perf_counter()
-            pool.wait_first_ready(sweep.cluster.start_timeout_s)
-            pool.ready_seconds = time.perf_counter() - ready_from
+        try:  # the wait for a warm actor that is left (no longer overlapped)
+            pool = workers.wait_first_ready() if workers else None
+        except BaseException:
+            workers.pool.shutdown()  # not kept warm: its actors could not start or warm up
+            raise
         prov = provenance.provenance()
         parent_id = tracker.start_parent(
             name=f"{sweep.preset} {sweep.sweep_id[:8]}", tags=parent_tags(sweep, prov),
@@ -229,20 +241,21 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
         result.update(parent_run_id=parent_id, tracking_uri=tracker.uri,
                       experiment=tracker.experiment_name)
         try:
-            outcome = _execute(sweep, the_plan, tracker, parent_id, pool, prov)
+            outcome = _execute(sweep, the_plan, tracker, parent_id, workers, prov)
         except BaseException as exc:
             _end_failed_parent(tracker, parent_id, exc)
             raise
         finally:
-            if pool is not None:
-                pool.release()
+            if workers is not None:
+                workers.pool.release()
         runs = {spec.key: {"run_id": run_id, "status": "FINISHED", "skipped": True}
                 for spec, run_id in the_plan.skip} | outcome.runs
         status = ("KILLED" if outcome.signal else "FAILED" if outcome.failed else "FINISHED")
         tracker.close_orphans(parent_id)
         tracker.log_artifact(parent_id, schema.A_RUNS, _runs_listing(sweep, runs))
         tracker.end_parent(parent_id, status, parent_metrics(
-            the_plan, outcome, started, cluster, tracker, pool))
+            the_plan, outcome, started, cluster, tracker, workers and workers.pool,
+            result.get("compile_s", 0.0)))
     result["outcome"] = outcome
     _report(sweep, tracker, parent_id, out)
     _summary(sweep, the_plan, outcome, tracker, parent_id, started, out)
@@ -255,7 +268,34 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
     return 0
 
 
-def _start_pool(sweep: Sweep, cluster, worker_cls: type | None):
+def compile_kernels(learners, stream=None) -> float:
+    """Compile (or load) the kernels of ``learners`` in this process, saying so on stderr
+    when it compiles or waits for another process's compile ("compiling kernels (once per
+    code version): q, pw, fast ... 13 s"; nothing when they load from the cache). A kernel
+    numba cannot compile is a SetupError: one line naming numba and the kernel, exit 3."""
+    import qlambda  # the core (numba: 0.7 s) is imported when a sweep runs, not for --help
+
+    stream = stream or sys.stderr
+    said: list[str] = []
+
+    def progress(message: str) -> None:
+        if said:  # waiting for another process, then compiling: a line each
+            print(file=stream)
+        print(f"{message} ...", end="", file=stream, flush=True)
+        said.append(message)
+
+    try:
+        seconds = qlambda.warm_up(learners, step_api=False, progress=progress)
+    except qlambda.KernelCompileError as exc:
+        if said:
+            print(file=stream, flush=True)
+        raise SetupError(one_line(exc)) from exc
+    if said:
+        print(f" {seconds:.0f} s", file=stream, flush=True)
+    return seconds
+
+
+def _start_pool(sweep: Sweep, cluster, worker_cls: type | None, learners):
     """The actors, started (not yet warm: see WorkerPool.wait_first_ready)."""
     from jobs.executor import WorkerPool
     from jobs.worker import WorkerCore, actor_class
@@ -264,10 +304,10 @@ def _start_pool(sweep: Sweep, cluster, worker_cls: type | None):
     worker = worker_cls or WorkerCore
     return WorkerPool.acquire((worker, tuple(options.items())),
                               lambda: actor_class(worker, **options), cluster.workers(),
-                              shared=not cluster.owned)
+                              shared=not cluster.owned, learners=learners)
 
 
-def _execute(sweep, the_plan, tracker, parent_id, pool, prov):
+def _execute(sweep, the_plan, tracker, parent_id, workers, prov):
     """Run the plan's runs on the pool (nothing to run: an empty outcome)."""
     from jobs.executor import Executor, Outcome, Progress
     from jobs.schema import (
@@ -291,10 +331,12 @@ def _execute(sweep, the_plan, tracker, parent_id, pool, prov):
     spool = Spool(tracker.store_dir / "spool", parent_id,
                   {"tracking_uri": tracker.uri, "experiment": tracker.experiment_name,
                    "parent_run_id": parent_id, "driver": driver_id(), "child_tags": child_tags})
-    executor = Executor(pool=pool, tracker=tracker, parent_id=parent_id, child_tags=child_tags,
-                        spool=spool, max_retries=sweep.max_retries,
+    executor = Executor(pool=workers.pool, tracker=tracker, parent_id=parent_id,
+                        child_tags=child_tags, spool=spool, max_retries=sweep.max_retries,
                         inflight_per_worker=sweep.cluster.inflight_per_worker,
-                        progress=Progress(len(the_plan.todo)), rerun=sweep.rerun)
+                        progress=Progress(len(the_plan.todo)), rerun=sweep.rerun,
+                        check=workers.cluster.check, restart=workers.restart,
+                        processes=workers.cluster.processes)
     try:
         return executor.run(list(the_plan.todo))
     except Exception as exc:
@@ -384,8 +426,14 @@ def parent_params(sweep: Sweep, the_plan: Plan, tracker, pool) -> dict[str, Any]
 
 
 def parent_metrics(the_plan: Plan, outcome, started: float, cluster, tracker,
-                   pool) -> dict[str, float]:
+                   pool, compile_s: float = 0.0) -> dict[str, float]:
     return {"workers_ready_s": getattr(pool, "ready_seconds", 0.0),
+            "workers_warm_s": getattr(pool, "warm_seconds", 0.0),
+            "kernels_compile_s": compile_s,
+            "run_phase_s": outcome.run_phase_s, "driver_cpu_s": outcome.driver_cpu_s,
+            "machine_cpu_s": outcome.machine_cpu_s, "actors_cpu_s": outcome.actors_cpu_s,
+            "ray_cpu_s": outcome.ray_cpu_s,
+            "ray_restarts": cluster.restarts if cluster else 0,
             "runs_finished": outcome.finished, "runs_failed": len(outcome.failed),
             "runs_killed": outcome.killed, "runs_skipped": len(the_plan.skip),
             "runs_elsewhere": outcome.elsewhere,

@@ -4,6 +4,11 @@
 subclass) as a Ray actor with ``num_cpus=1``. Actors never talk to MLflow: they get a plain
 RunSpec dict and return a plain dict, and the driver records it. That keeps the SQLite
 store single-writer, and a worker on a cluster node needs no access to the tracking server.
+
+An actor's life: placed (``ready``: its process is up, which is all that
+``cluster.start_timeout_s`` bounds), then warmed (``warm``: the kernels of the sweep's
+learners, loaded from the kernel cache, or compiled by the first actor of a node while the
+others wait on the cache's lock and then load), then runs.
 """
 
 from __future__ import annotations
@@ -11,24 +16,51 @@ from __future__ import annotations
 import os
 import socket
 import time
+from collections.abc import Iterable, Mapping
 from typing import Any
 
+import ray
+
+import jobs
 import qlambda
 from jobs.grid import RunSpec
+from qlambda.compile import modules
+from qlambda.learners import OPTIONS
 
 MAZE_CACHE = 64  # mazes kept per actor: Table 1 has 20, each used by 11 systems
+
+Learners = list[tuple[str, dict[str, Any]]]
+
+
+def learner_of(spec: RunSpec) -> tuple[str, dict[str, Any]]:
+    """(learner name, its options) of a run: what selects its kernels."""
+    return spec.algorithm, {k: v for k, v in spec.run_kwargs().items() if k in OPTIONS}
+
+
+def learners_of(specs: Iterable[RunSpec]) -> Learners:
+    """One (name, options) per distinct kernel module the runs need (q, pw, fast for Table 1)."""
+    distinct: dict[tuple, tuple[str, dict[str, Any]]] = {}
+    for spec in specs:
+        name, options = learner_of(spec)
+        distinct.setdefault((name, tuple(sorted(options.items()))), (name, options))
+    return [(name, dict(options)) for name, options in modules(distinct.values()).values()]
 
 
 class WorkerCore:
     def __init__(self) -> None:
-        # the compiled kernels now, not inside the first timed run (numba's on-disk cache
-        # makes this well under a second after the first compile)
-        qlambda.warm_up()
+        # nothing is compiled here: the placement of an actor is timed on its own, the
+        # kernels are warmed by a call of their own (warm)
         self._mazes: dict[tuple, Any] = {}
         self.identity = {"host": socket.gethostname(), "pid": os.getpid()}
 
     def ready(self) -> dict[str, Any]:
         return self.identity
+
+    def warm(self, learners: Iterable[tuple[str, Mapping[str, Any]]]) -> float:
+        """Compile or load the kernels of `learners` ((name, options) pairs); the seconds
+        spent compiling or waiting for another process's compile (0: loaded). A kernel that
+        does not compile raises qlambda.KernelCompileError."""
+        return qlambda.warm_up(list(learners), step_api=False)
 
     def maze(self, spec: RunSpec):
         key = tuple(sorted(spec.maze_kwargs().items()))
@@ -43,6 +75,8 @@ class WorkerCore:
         """Run one grid point; the returned dict is what the driver logs (and spools)."""
         spec = RunSpec.from_dict(spec_dict)
         maze = self.maze(spec)
+        # a no-op after warm; else (a learner warm was not told of) outside the timed run
+        qlambda.warm_up([learner_of(spec)], step_api=False)
         started = time.perf_counter()
         result = qlambda.run_one(maze, **spec.run_kwargs())
         return {
@@ -60,13 +94,9 @@ class WorkerCore:
 
 def actor_class(cls: type = WorkerCore, ship_code: bool = False, spread: bool = False):
     """``cls`` as a Ray actor of one CPU; the driver replaces dead actors itself."""
-    import ray
-
     options: dict[str, Any] = {"num_cpus": 1, "max_restarts": 0, "max_task_retries": 0}
     if spread:  # on a cluster: over its nodes, not packed onto the head
         options["scheduling_strategy"] = "SPREAD"
     if ship_code:  # for clusters whose nodes do not have qlambda installed
-        import jobs
-
         options["runtime_env"] = {"py_modules": [qlambda, jobs]}
     return ray.remote(**options)(cls)

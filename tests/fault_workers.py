@@ -6,8 +6,11 @@ Which runs fail is read from ``$QLAMBDA_TEST_FAULTS/plan.json`` (set for the wor
 so it holds across actors and their replacements. Every run announces itself in
 ``running-<key>`` (the actor's pid), so a test can SIGKILL the process that runs a given
 point; a "stall_once" point then sleeps instead of finishing (the kill lands mid-run), and
-"delay_s" stretches every run (a sweep long enough to break the store under it). No plan
-file: an ordinary worker.
+"delay_s" stretches every run (a sweep long enough to break the store under it).
+"start_delay_s" delays an actor's start (its placement; it announces itself in
+``starting-<pid>`` first), "warm_delay_s" its warm-up, and
+"compile_error": "<kernel>" makes the warm-up fail as numba would (KernelCompileError). No
+plan file: an ordinary worker.
 """
 
 from __future__ import annotations
@@ -17,8 +20,11 @@ import os
 import time
 from pathlib import Path
 
+import numba
+
 from jobs.grid import RunSpec
 from jobs.worker import WorkerCore
+from qlambda import KernelCompileError
 
 
 def fault_dir() -> Path:
@@ -28,7 +34,8 @@ def fault_dir() -> Path:
 def set_faults(**faults: list[str]) -> None:
     directory = fault_dir()
     directory.mkdir(parents=True, exist_ok=True)
-    for marker in [*directory.glob("done-*"), *directory.glob("running-*")]:
+    for marker in [*directory.glob("done-*"), *directory.glob("running-*"),
+                   *directory.glob("starting-*")]:
         marker.unlink()
     (directory / "plan.json").write_text(json.dumps(faults))
 
@@ -41,11 +48,30 @@ def _once(kind: str, key: str) -> bool:
     return True
 
 
+def _plan() -> dict:
+    path = fault_dir() / "plan.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
 class FaultyWorker(WorkerCore):
+    def __init__(self):
+        super().__init__()
+        delay = float(_plan().get("start_delay_s", 0.0))
+        if delay:
+            (fault_dir() / f"starting-{os.getpid()}").touch()
+            time.sleep(delay)
+
+    def warm(self, learners):
+        plan = _plan()
+        time.sleep(float(plan.get("warm_delay_s", 0.0)))
+        if plan.get("compile_error"):
+            raise KernelCompileError(f"numba {numba.__version__} could not compile the "
+                                     f"{plan['compile_error']} kernel: injected by the test")
+        return super().warm(learners)
+
     def run(self, spec_dict):
         key = RunSpec.from_dict(spec_dict).key
-        path = fault_dir() / "plan.json"
-        plan = json.loads(path.read_text()) if path.exists() else {}
+        plan = _plan()
         if key in plan.get("raise_always", []):
             raise RuntimeError(f"injected failure for {key}")
         if key in plan.get("raise_once", []) and _once("raise", key):
@@ -58,6 +84,11 @@ class FaultyWorker(WorkerCore):
             time.sleep(600)  # until the test kills this process
         time.sleep(float(plan.get("delay_s", 0.0)))
         return super().run(spec_dict)
+
+
+def starting_pids() -> set[int]:
+    """The pids of the actors that announced their delayed start (start_delay_s)."""
+    return {int(p.name.split("-", 1)[1]) for p in fault_dir().glob("starting-*")}
 
 
 def running_pid(key: str) -> int | None:
