@@ -46,6 +46,7 @@ from jobs.stats import (
     log_or_nan,
     paired_by_maze,
     ratio_of_means,
+    signed_rank_pvalue,
     t_interval,
     t_pvalue,
 )
@@ -452,9 +453,11 @@ def claim_best_final(rows: Sequence[Row]) -> Claim:
     statement = "The final performance is best for Q-learning and Q(0.95)."
     test = (f"for each of {', '.join(BEST_SYSTEMS)} and every other row: the paired per-maze "
             f"difference of final performance (row − best). FAIL if some row is significantly "
-            f"higher (one-sided paired t tests, Holm-corrected, α = {ALPHA:g}); PASS if every "
-            f"difference's simultaneous (Bonferroni) upper bound is ≤ {FINAL_MARGIN_SHARE:.1%} "
-            "of the optimum (one goal in the final window)")
+            f"higher (one-sided paired t test and Wilcoxon signed-rank test both, each "
+            f"Holm-corrected, α = {ALPHA:g}: finals are counted in goals, so the t test's "
+            f"normality is not taken on trust); PASS if every difference's simultaneous "
+            f"(Bonferroni) upper bound is ≤ {FINAL_MARGIN_SHARE:.1%} of the optimum (one goal in "
+            "the final window)")
     figures = PERF_FIGURES
     best = [r for r in (_row(rows, s) for s in BEST_SYSTEMS) if _has(r, schema.M_FINAL)]
     others = [r for r in canonical(rows) if _has(r, schema.M_FINAL)]
@@ -477,14 +480,18 @@ def claim_best_final(rows: Sequence[Row]) -> Claim:
             tested.append((len(parts), label, xs - bs, FINAL_MARGIN_SHARE * abs(scale)))
             parts.append(None)
     m = len(tested)
-    adjusted = holm([t_pvalue(d, 0.0, "greater") for _, _, d, _ in tested])
-    for (index, label, d, margin), p in zip(tested, adjusted, strict=True):
+    t_adjusted = holm([t_pvalue(d, 0.0, "greater") for _, _, d, _ in tested])
+    rank_adjusted = holm([signed_rank_pvalue(d, "greater") for _, _, d, _ in tested])
+    for (index, label, d, margin), p, p_rank in zip(tested, t_adjusted, rank_adjusted,
+                                                    strict=True):
         ci = t_interval(d)
         upper = t_interval(d, 1 - ALPHA / m, "less").high  # simultaneous one-sided bound
-        verdict = FAIL if p < ALPHA else PASS if upper <= margin else INCONCLUSIVE
+        higher = p < ALPHA and p_rank < ALPHA
+        verdict = FAIL if higher else PASS if upper <= margin else INCONCLUSIVE
         parts[index] = Part(label, ci.mean, ci.low, ci.high, verdict, d.size,
-                            f"Holm p = {p:.2g}, bound {_DIFF(upper)} vs margin "
-                            f"{format_quantity(margin)}", slack=margin - upper)
+                            f"Holm p = {p:.2g} (t), {p_rank:.2g} (signed rank); bound "
+                            f"{_DIFF(upper)} vs margin {format_quantity(margin)}",
+                            slack=margin - upper)
     shares = [f"{b.system} {b.final.mean / b.optimum.mean:.1%} of the optimum" for b in best
               if b.optimum.mean > 0]
     worst_first = sorted(parts, key=lambda p: -p.statistic if math.isfinite(p.statistic)

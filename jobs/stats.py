@@ -297,6 +297,19 @@ def t_pvalue(d: np.ndarray, popmean: float, alternative: str) -> float:
     return float(scipy_stats.ttest_1samp(d, popmean, alternative=alternative).pvalue)
 
 
+def signed_rank_pvalue(d: np.ndarray, alternative: str) -> float:
+    """Wilcoxon's signed-rank test of paired differences ``d`` against 0
+    (``scipy.stats.wilcoxon``, zeros dropped); 1 when every difference is 0."""
+    d = np.asarray(d, dtype=float)
+    if d.size < 2:
+        return math.nan
+    if not np.any(d):
+        return 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # few non-zero differences: its normal approximation
+        return float(scipy_stats.wilcoxon(d, alternative=alternative).pvalue)
+
+
 def _constant(d: np.ndarray) -> bool:
     """Equal to rounding (a t statistic of rounding noise is meaningless)."""
     return bool(np.ptp(d) <= 1e-12 * np.abs(d).max())
