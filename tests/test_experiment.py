@@ -95,12 +95,16 @@ def test_final_window_is_the_reward_of_the_last_steps(small_maze):
 def test_q_lambda_collects_more_reward_than_q_learning(name):
     # On a 20x20 maze Q-learning converges within 30,000 steps and the head start of
     # Q(lambda) is soon spent; a 40x40 maze leaves room for it, as 100x100 does in the paper.
+    # One run's total varies by several percent with its seed: the mean of three is compared.
     maze = qlambda.generate_maze(0, size=40, blocked=0.2, seed=0)
-    q = qlambda.run_one(maze, "q", 0.0, 0.0, 500_000, seed=0)
-    q_lambda = qlambda.run_one(maze, name, 0.9, 0.2, 500_000, seed=0, pw_rate="own")
-    assert q_lambda.total_performance > 1.05 * q.total_performance, (
-        f"{name} Q(0.9) total {q_lambda.total_performance:.0f} should beat Q-learning's "
-        f"{q.total_performance:.0f} by 5%")
+    seeds = (0, 1, 2)
+    q = sum(qlambda.run_one(maze, "q", 0.0, 0.0, 500_000, seed=s).total_performance
+            for s in seeds) / len(seeds)
+    q_lambda = sum(qlambda.run_one(maze, name, 0.9, 0.2, 500_000, seed=s,
+                                   pw_rate="own").total_performance for s in seeds) / len(seeds)
+    assert q_lambda > 1.05 * q, (
+        f"{name} Q(0.9)'s mean total {q_lambda:.0f} over seeds {seeds} should beat "
+        f"Q-learning's {q:.0f} by 5%")
 
 
 @pytest.mark.parametrize("name,lam,beta", SYSTEMS)

@@ -53,9 +53,8 @@ def test_command_line_overrides_reach_the_grid():
 
 def test_null_options_record_the_cores_defaults():
     spec = load_sweep(["experiment=smoke"]).specs[0]
-    import inspect
-
-    default = inspect.signature(qlambda.run_one).parameters["rescale_threshold"].default
+    default = qlambda.learners.OPTIONS["rescale_threshold"].default  # the registry's
+    assert default == qlambda.learners.fast.DEFAULT_RESCALE_THRESHOLD
     assert spec.rescale_threshold == default, "rescale_threshold=null must record the real value"
 
 
