@@ -100,9 +100,9 @@ def _exercise(learner: Learner, tiny, step_api: bool) -> None:
     """Call each kernel once, with the argument types of real use."""
     run_learner(learner, tiny, Schedule(steps=100, seed=0, monitor_every=50, final_window=50))
     if step_api:
-        learner.update(0, 0, -1.0, 1, False)
+        learner.update(0, 0, -1.0, 1, False, a_next=0)
         learner.values(0)
         learner.q_table()
         actions = np.zeros(4, dtype=np.int64)
         learner.replay(*loop.walk(tiny.next_state, tiny.start_state, tiny.goal_state,
-                                  actions, -1.0, 10.0))
+                                  actions, -1.0, 10.0), next_actions=actions)

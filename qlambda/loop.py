@@ -7,6 +7,11 @@ a new learner makes no other learner's kernels slower to compile. The learners' 
 ``jit.inlined``, so LLVM inlines the whole step into the loop (a call that is not inlined
 costs more than a whole Q-learning step). Every kernel is cached on disk
 (qlambda/_cache.py): the closures are keyed by the learner module they are built for.
+
+A learner whose update needs a_{t+1}, the action that will be taken in s_{t+1} (Sarsa,
+Watkins: a module constant ``NEEDS_NEXT_ACTION = True``), gets kernels of another closure
+(``_build_next_action``): the action in s_{t+1} is selected before the update, which takes
+it as ``a_next``; every other learner's kernels are built by ``_build`` exactly as before.
 """
 
 import itertools
@@ -111,8 +116,14 @@ def kernels(learner: ModuleType) -> Kernels:
     on its first call, or loads it from the disk cache)."""
     built = _KERNELS.get(learner.__name__)
     if built is None:
-        built = _KERNELS[learner.__name__] = _build(learner)
+        build = _build_next_action if needs_next_action(learner) else _build
+        built = _KERNELS[learner.__name__] = build(learner)
     return built
+
+
+def needs_next_action(learner: ModuleType) -> bool:
+    """Whether the learner module's update takes a_next (Sarsa, Watkins)."""
+    return bool(getattr(learner, "NEEDS_NEXT_ACTION", False))
 
 
 def _build(learner: ModuleType) -> Kernels:
@@ -168,3 +179,77 @@ def _build(learner: ModuleType) -> Kernels:
 
     return Kernels(run_block, replay, step, prepare)
 
+
+
+def _build_next_action(learner: ModuleType) -> Kernels:
+    """The kernels of a learner whose update takes a_{t+1} (``NEEDS_NEXT_ACTION``):
+    ``update(Q, F, I, H, G, C, s, a, r, s_next, terminal, a_next)``.
+
+    The whole-run loop selects the action in s_{t+1} (with P_max of step t + 1) before the
+    update of step t and takes it at step t + 1; at a trial end (terminal) there is no
+    a_{t+1} (the update ignores a_next), and the next trial's first action is selected in
+    S after the update. The action selected last, not yet taken, is kept in the learner's
+    C[C_PENDING] with its state in C[C_PENDING + 1], so a run cut into blocks selects the
+    same actions as one block. step and replay take a_next (a column of it for replay).
+    """
+    pending = learner.C_PENDING  # a module constant of the learner
+
+    @kernel
+    def run_block(st, next_state, start, goal, state_rng, t_begin, n_steps, total_steps,
+                  p_start, p_end, step_reward, goal_reward, episodic, s):
+        """Run steps [t_begin, t_begin + n_steps) from state s; return (reward, goals, s)."""
+        Q, F, I, H, G, C = st
+        n_actions = next_state.shape[1]
+        reward = 0.0
+        goals = 0
+        slope = (p_end - p_start) / total_steps
+        for t in range(t_begin, t_begin + n_steps):
+            if C[pending + 1] == s and C[pending] >= 0:
+                a = C[pending]  # selected at the end of the last step (or block)
+            else:
+                learner.prepare(Q, F, I, H, G, C, s)
+                a = max_random_action(Q, s, n_actions, p_start + slope * t, state_rng)
+            s_next = next_state[s, a]
+            r = step_reward
+            if s_next == goal:
+                r = goal_reward
+                reward += goal_reward
+                goals += 1
+                if episodic:  # the trial ends: no a_{t+1}, no bootstrap, traces reset
+                    learner.update(Q, F, I, H, G, C, s, a, goal_reward, s_next, True, 0)
+                    C[pending] = -1
+                    s = start
+                    continue
+                s_next = start  # one endless trial: G leads back to S like any other move
+            else:
+                reward += step_reward
+            learner.prepare(Q, F, I, H, G, C, s_next)  # a_{t+1} is selected first
+            a_next = max_random_action(Q, s_next, n_actions, p_start + slope * (t + 1),
+                                       state_rng)
+            learner.update(Q, F, I, H, G, C, s, a, r, s_next, False, a_next)
+            C[pending] = a_next
+            C[pending + 1] = s_next
+            s = s_next
+        return reward, goals, s
+
+    @kernel
+    def replay(st, states, actions, rewards, next_states, terminals, next_actions):
+        """Feed a recorded experience sequence to the learner, as step() does one at a time."""
+        Q, F, I, H, G, C = st
+        for i in range(states.shape[0]):
+            learner.prepare(Q, F, I, H, G, C, states[i])
+            learner.update(Q, F, I, H, G, C, states[i], actions[i], rewards[i],
+                           next_states[i], terminals[i], next_actions[i])
+
+    @kernel
+    def step(st, s, a, r, s_next, terminal, a_next):
+        Q, F, I, H, G, C = st
+        learner.prepare(Q, F, I, H, G, C, s)
+        learner.update(Q, F, I, H, G, C, s, a, r, s_next, terminal, a_next)
+
+    @kernel
+    def prepare(st, s):
+        Q, F, I, H, G, C = st
+        learner.prepare(Q, F, I, H, G, C, s)
+
+    return Kernels(run_block, replay, step, prepare)

@@ -142,7 +142,7 @@ def test_make_learner_refuses_bad_parameters_by_name(kwargs, param):
 
 def test_make_learner_refuses_an_unknown_name():
     with pytest.raises(ValueError, match="name"):
-        qlambda.make_learner("sarsa", 10, 4, gamma=0.9)
+        qlambda.make_learner("tree_backup", 10, 4, gamma=0.9)
 
 
 @pytest.mark.parametrize("kwargs,param", [

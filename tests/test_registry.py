@@ -17,6 +17,7 @@ from qlambda.learners import OPTIONS, REGISTRY, entry, make_learner, options_of
 from qlambda.learners import q as q_module
 from qlambda.learners.registry import COMMON, REQUIRED
 
+TINY = dict(gamma=0.9, lam=0.5)  # a variant's options may override these (Sarsa's lam=0)
 KERNEL_FUNCTIONS = ("new_state", "prepare", "update", "settle")
 # one value each option refuses (a new option must add its own here)
 BAD = {"gamma": 1.5, "lam": -0.1, "beta": -1.0, "alpha0": 0.0, "trace": "dutch",
@@ -46,18 +47,19 @@ def test_the_package_exposes_the_registrys_learners():
 
 @pytest.mark.parametrize("name, options", variants(), ids=lambda v: str(v))
 def test_every_kernel_module_of_an_entry_has_the_kernel_functions(name, options):
-    params = options_of(name, gamma=0.9, lam=0.5, **options)
+    params = options_of(name, **{**TINY, **options})
     for module in {entry(name).module, entry(name).kernel_module(params)}:
         missing = [f for f in KERNEL_FUNCTIONS if not callable(getattr(module, f, None))]
         assert not missing, f"{name}: kernel module {module.__name__} lacks {missing}"
 
 
 def test_the_variants_cover_distinct_kernel_modules():
-    modules = [entry(n).kernel_module(options_of(n, gamma=0.9, lam=0.5, **o)).__name__
+    modules = [entry(n).kernel_module(options_of(n, **{**TINY, **o})).__name__
                for n, o in variants()]
     assert len(modules) == len(set(modules)), f"two variants share a kernel module: {modules}"
-    assert {m.rsplit(".", 1)[-1] for m in modules} >= {"q", "fast", "fast_sweep", "pw",
-                                                       "naive"}, modules
+    assert {m.rsplit(".", 1)[-1] for m in modules} >= {
+        "q", "fast", "fast_sweep", "pw", "naive", "watkins", "sarsa", "sarsa0",
+        "true_online_sarsa"}, modules
 
 
 def test_entries_have_distinct_places_colours_and_names():
@@ -129,8 +131,8 @@ def test_make_learner_rejects_a_bad_value_naming_the_option(option):
 
 def test_an_unknown_learner_is_refused_naming_the_choices():
     with pytest.raises(ValueError) as error:
-        make_learner("watkins", 4, 4, gamma=0.9)
-    assert "watkins" in str(error.value) and "'fast'" in str(error.value), str(error.value)
+        make_learner("tree_backup", 4, 4, gamma=0.9)
+    assert "tree_backup" in str(error.value) and "'fast'" in str(error.value), str(error.value)
 
 
 # --- the paper's names ----------------------------------------------------------------
@@ -155,12 +157,15 @@ def test_fast_with_lambda_zero_runs_q_learnings_kernels():
 MAZE = dict(index=0, size=6, blocked=0.2, seed=3)
 STEPS = 3000
 PARAMS = dict(gamma=0.95, lam=0.9, alpha0=0.5, beta=0.3, rescale_threshold=1e-3)
+OWN_PARAMS = {"true_online_sarsa": dict(beta=0.0)}  # exact with a constant alpha only
 
 
 def step_like_run_block(learner, maze, schedule: Schedule):
     """run_block's loop (qlambda/loop.py) in Python, over the step API: each action chosen by
     the same compiled max_random_action, from the same generator; returns the experience
     (states, actions, rewards, next states, terminals), the reward and the goals."""
+    if learner.needs_next_action:
+        return step_like_next_action_run_block(learner, maze, schedule)
     state_rng = rng.make_rng(schedule.seed)
     slope = (schedule.p_max_end - schedule.p_max_start) / schedule.steps
     experience = [], [], [], [], []
@@ -187,6 +192,48 @@ def step_like_run_block(learner, maze, schedule: Schedule):
         reward, goals
 
 
+def step_like_next_action_run_block(learner, maze, schedule: Schedule):
+    """The next-action run_block (loop._build_next_action) in Python, over the step API:
+    a_{t+1} is selected in s_{t+1} (P_max of step t + 1) before update(..., a_next); after a
+    trial's end the first action is selected in S. The experience has a sixth column, the
+    a_next of each step (0 at a trial's end)."""
+    state_rng = rng.make_rng(schedule.seed)
+    slope = (schedule.p_max_end - schedule.p_max_start) / schedule.steps
+    experience = [], [], [], [], [], []
+    s, reward, goals, a = maze.start_state, 0.0, 0, None
+
+    def select(state, t):
+        learner.kernels.prepare(learner.state, state)
+        return int(loop.max_random_action(learner.state[0], state, maze.n_actions,
+                                          schedule.p_max_start + slope * t, state_rng))
+
+    for t in range(schedule.steps):
+        if a is None:
+            a = select(s, t)
+        s_next = int(maze.next_state[s, a])
+        r = schedule.step_reward
+        if s_next == maze.goal_state:
+            r, goals = schedule.goal_reward, goals + 1
+            if schedule.episodic:
+                learner.update(s, a, r, s_next, True)  # a_next may be left out at a trial end
+                row = (s, a, r, s_next, True, 0)
+                s, a = maze.start_state, None
+                reward += r
+                for column, value in zip(experience, row, strict=True):
+                    column.append(value)
+                continue
+            s_next = maze.start_state
+        a_next = select(s_next, t + 1)
+        learner.update(s, a, r, s_next, False, a_next=a_next)
+        for column, value in zip(experience, (s, a, r, s_next, False, a_next), strict=True):
+            column.append(value)
+        reward += r
+        s, a = s_next, a_next
+    dtypes = (np.int64, np.int64, np.float64, np.int64, np.bool_, np.int64)
+    return tuple(np.array(c, dtype=d) for c, d in zip(experience, dtypes, strict=True)), \
+        reward, goals
+
+
 def bits(table: np.ndarray) -> bytes:
     return np.ascontiguousarray(table, dtype=np.float64).tobytes()
 
@@ -197,7 +244,7 @@ def test_step_api_replay_and_whole_run_kernel_give_the_same_bits(name, options, 
     maze = qlambda.generate_maze(**MAZE)
     schedule = Schedule(steps=STEPS, seed=11, monitor_every=1000, final_window=1000,
                         episodic=episodic)
-    params = {**PARAMS, **options}
+    params = {**PARAMS, **OWN_PARAMS.get(name, {}), **options}
     label = f"{name} {options or ''} ({'episodic' if episodic else 'endless'})"
 
     whole = make_learner(name, maze.n_states, maze.n_actions, **params)

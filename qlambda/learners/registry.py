@@ -15,7 +15,7 @@ from types import ModuleType
 from typing import Any
 
 from .. import validate
-from . import fast, fast_sweep, naive, pw, q
+from . import fast, fast_sweep, naive, pw, q, sarsa, sarsa0, true_online_sarsa, watkins
 
 REQUIRED = object()  # an option without a default
 
@@ -70,6 +70,8 @@ class Entry:
     select: Callable[[Mapping[str, Any]], ModuleType] | None = None  # the module that does the
     # work for validated options, where it is not always `module`
     variants: tuple[Mapping[str, Any], ...] = ({},)  # options giving each of its kernel modules
+    check: Callable[[Mapping[str, Any]], None] | None = None  # refuses validated options the
+    # learner cannot take together (ValueError naming the option)
 
     def system(self, lam: float) -> str:
         """The paper's name of this learner's system at λ = lam."""
@@ -98,6 +100,16 @@ def fast_kernel(params: Mapping[str, Any]) -> ModuleType:
     return fast_sweep if params["rescale"] == "sweep" else fast
 
 
+def lazy_kernel(module: ModuleType, one_step: ModuleType) -> Callable[[Mapping[str, Any]],
+                                                                     ModuleType]:
+    """As fast_kernel, for a lazy learner whose gamma lambda = 0 form is `one_step`."""
+    def select(params: Mapping[str, Any]) -> ModuleType:
+        if params["gamma"] * params["lam"] < NEGLIGIBLE_GAMMA_LAMBDA:
+            return one_step
+        return module
+    return select
+
+
 def rescale_threshold(name: str, value: Any) -> float:
     value = validate.real(name, value)
     if not 0.0 < value < 1.0:
@@ -105,14 +117,17 @@ def rescale_threshold(name: str, value: Any) -> float:
     return value
 
 
+RESCALE_THRESHOLD = Option("rescale_threshold", fast.DEFAULT_RESCALE_THRESHOLD, rescale_threshold,
+                           "rescale when φ falls below it (trap 1: not the printed 1e-16)")
+TRACE_FLOOR = Option("trace_floor", None, optional(validate.unit_interval),
+                     "traces at most this are dropped; None: rescale_threshold ** 2")
+
 ENTRIES = (
     Entry("q", "Q-learning", q, (), order=0, color="black", colormap="Greys", marker="x",
           legend="Q-learning"),
     Entry("fast", "Fast Q({lam})", fast, (
-        Option("rescale_threshold", fast.DEFAULT_RESCALE_THRESHOLD, rescale_threshold,
-               "rescale when φ falls below it (trap 1: not the printed 1e-16)"),
-        Option("trace_floor", None, optional(validate.unit_interval),
-               "traces at most this are dropped; None: rescale_threshold ** 2"),
+        RESCALE_THRESHOLD,
+        TRACE_FLOOR,
         Option("rescale", "lazy", one_of(*RESCALES),
                "lazy: each state when next updated; sweep: the paper's sweep over H"),
     ), order=1, color="tab:blue", colormap="Blues", marker="o", legend="Fast Q(λ)",
@@ -125,6 +140,18 @@ ENTRIES = (
     ), order=2, color="tab:orange", colormap="Oranges", marker="s", legend="PW Q(λ)"),
     Entry("naive", "Naive Q({lam})", naive, (), order=3, color="tab:green",
           colormap="Greens", marker="^", legend="naive Q(λ)"),
+    # beyond the paper (issue 19): the lazy machinery for the other trace methods
+    Entry("watkins", "Fast Watkins Q({lam})", watkins, (RESCALE_THRESHOLD, TRACE_FLOOR),
+          order=4, color="tab:red", colormap="Reds", marker="D", legend="Fast Watkins Q(λ)",
+          select=lazy_kernel(watkins, q)),
+    Entry("sarsa", "Fast Sarsa({lam})", sarsa, (RESCALE_THRESHOLD, TRACE_FLOOR),
+          order=5, color="tab:purple", colormap="Purples", marker="v",
+          legend="Fast Sarsa(λ)", select=lazy_kernel(sarsa, sarsa0),
+          variants=({}, {"lam": 0.0})),
+    Entry("true_online_sarsa", "True online Sarsa({lam})", true_online_sarsa,
+          (RESCALE_THRESHOLD, TRACE_FLOOR), order=6, color="tab:brown", colormap="YlOrBr",
+          marker="P", legend="true online Sarsa(λ)",
+          select=lazy_kernel(true_online_sarsa, sarsa0), check=true_online_sarsa.check),
 )
 REGISTRY: dict[str, Entry] = {entry.name: entry for entry in ENTRIES}
 OPTIONS: dict[str, Option] = {o.name: o for e in ENTRIES for o in (*COMMON, *e.options)}
@@ -153,4 +180,6 @@ def options_of(name: str, **given: Any) -> dict[str, Any]:
         params[option.name] = option.check(option.name, value)
     for other in set(given) - set(params):
         OPTIONS[other].check(other, given[other])
+    if learner.check:
+        learner.check(params)
     return params
