@@ -16,6 +16,16 @@ Each learner is also timed on its updates alone: one fixed random walk through t
 replayed into it (no action selection, no environment), the same block by block. That
 column says how much of a system's time is its own work (README, Speed).
 
+``--beyond`` times the learners beyond the paper instead (issue 19): Fast Watkins
+Q(lambda), Fast Sarsa(lambda) and true online Sarsa(lambda) at every lambda beside
+Q-learning and Fast Q(lambda), and Fast Watkins Q(0.95) at constant exploration rates 0.05,
+0.2 and 0.5 (P_max = 1 - rate); targets: each <= 1.7x Q-learning at every lambda, max/min
+across lambda <= 1.25, Watkins' max/min across the exploration rates <= 1.2.
+
+``--scale`` times q, fast, watkins, pw and naive (lambda 0.95) on mazes from 10x10 to
+1000x1000 (10^2 to 10^6 states): ns/step against |S| (naive runs fewer steps, its work a
+step is |S||A|); target: Fast within 2x from the smallest maze to the largest.
+
 With ``--baseline REV`` the core of git revision REV (jobs/baseline.py) runs every system
 too, in the same rounds, each of its runs beside the current code's: the baseline column
 and the ratio current / baseline say whether a change of the kernels made them slower.
@@ -83,12 +93,15 @@ def bench_learner(maze, name, lam, beta, core=qlambda):
                              beta=beta, cutoff=0.01, pw_rate="own")
 
 
-def time_system(maze, name, lam, beta, steps, core=qlambda):
+def time_system(maze, name, lam, beta, steps, core=qlambda, exploration=None):
     """CPU seconds of each block of one run, and the run's updates per step; `core` is
-    this qlambda or a baseline's (jobs/baseline.py), on its own maze object."""
+    this qlambda or a baseline's (jobs/baseline.py), on its own maze object; exploration:
+    a constant 1 - P_max instead of the paper's schedule."""
+    p_max = {} if exploration is None else dict(p_max_start=1.0 - exploration,
+                                                p_max_end=1.0 - exploration)
     result = core.run_learner(bench_learner(maze, name, lam, beta, core), maze,
                               core.Schedule(steps=steps, seed=0, monitor_every=BLOCK,
-                                            final_window=min(BLOCK, steps)))
+                                            final_window=min(BLOCK, steps), **p_max))
     return result.cpu_curve, result.updates_per_step
 
 
@@ -196,6 +209,103 @@ def print_report(rows, checks, out=sys.stdout):
         print(f"{name:42} {check['value']:7.2f}  {verdict}", file=out)
 
 
+# --- beyond the paper (issue 19) -----------------------------------------------------------
+
+BEYOND = ("watkins", "sarsa", "true_online_sarsa")
+EXPLORATION = (0.05, 0.2, 0.5)
+WATKINS_SPREAD = 1.2  # max/min of Watkins' ns/step across EXPLORATION
+SCALE_SIZES = (10, 32, 100, 316, 1000)
+SCALE_LEARNERS = ("q", "fast", "watkins", "pw", "naive")
+SCALE_FAST_SPREAD = 2.0
+
+
+def beyond_beta(name, lam):
+    """The paper's beta for lambda; true online Sarsa(lambda) is exact with a constant alpha."""
+    return 0.0 if name == "true_online_sarsa" or lam == 0 else PAPER_BETA[lam]
+
+
+def beyond_systems():
+    """(label, learner, lambda, beta, exploration): exploration None is the paper's schedule."""
+    yield "Q-learning", "q", 0.0, 0.0, None
+    for name in ("fast", *BEYOND):
+        for lam in LAMBDAS:
+            yield qlambda.learners.entry(name).system(lam), name, lam, beyond_beta(name, lam), None
+    for rate in EXPLORATION:
+        yield f"Fast Watkins Q(0.95) @{rate:g}", "watkins", 0.95, beyond_beta("watkins", 0.95), rate
+
+
+def measure_beyond(steps, repeat):
+    maze = qlambda.generate_maze(0)
+    qlambda.warm_up([name for _, name, *_ in beyond_systems()])
+    runs = {label: [] for label, *_ in beyond_systems()}
+    for _ in range(repeat):  # round-robin, as measure
+        for label, name, lam, beta, rate in beyond_systems():
+            runs[label].append(time_system(maze, name, lam, beta, steps, exploration=rate))
+    return {label: dict(ns_per_step=ns_per_step([r[0] for r in runs[label]], steps),
+                        alone_ns_per_step=None, updates_per_step=runs[label][0][1],
+                        steps=steps) for label in runs}
+
+
+def verdicts_beyond(rows):
+    ns = {k: v["ns_per_step"] for k, v in rows.items()}
+    q = ns["Q-learning"]
+    checks = {}
+    for name in ("fast", *BEYOND):
+        entry = qlambda.learners.entry(name)
+        times = [ns[entry.system(lam)] for lam in LAMBDAS]
+        over_q, spread = max(times) / q, max(times) / min(times)
+        checks[f"max {entry.legend} / Q-learning (<= {FAST_OVER_Q:g})"] = (
+            over_q, over_q <= FAST_OVER_Q)
+        checks[f"{entry.legend} max/min across lambda (<= {FAST_SPREAD:g})"] = (
+            spread, spread <= FAST_SPREAD)
+    watkins = [ns[f"Fast Watkins Q(0.95) @{rate:g}"] for rate in EXPLORATION]
+    spread = max(watkins) / min(watkins)
+    checks[f"Watkins max/min across exploration (<= {WATKINS_SPREAD:g})"] = (
+        spread, spread <= WATKINS_SPREAD)
+    return {k: {"value": v, "ok": ok} for k, (v, ok) in checks.items()}
+
+
+def measure_scale(sizes, steps, naive_work):
+    """ns/step of SCALE_LEARNERS (lambda 0.95) on mazes of each size; naive runs
+    naive_work / (|S||A|) steps (at least 100, at most `steps`)."""
+    rows = {}
+    for size in sizes:
+        maze = qlambda.generate_maze(0, size=size)
+        n_saps = maze.n_states * maze.n_actions
+        row = {"states": maze.n_states}
+        for name in SCALE_LEARNERS:
+            lam = 0.0 if name == "q" else 0.95
+            n = min(steps, max(100, naive_work // n_saps)) if name == "naive" else steps
+            times, _ = time_system(maze, name, lam, beyond_beta(name, lam), n)
+            row[name] = dict(ns_per_step=float(times.sum() / n * 1e9), steps=n)
+        rows[f"{size}x{size}"] = row
+    return rows
+
+
+def verdicts_scale(rows):
+    fast = [row["fast"]["ns_per_step"] for row in rows.values()]
+    naive = [row["naive"]["ns_per_step"] for row in rows.values()]
+    spread = max(fast) / min(fast)
+    checks = {
+        f"Fast max/min across maze sizes (<= {SCALE_FAST_SPREAD:g})": (
+            spread, spread <= SCALE_FAST_SPREAD),
+        "naive largest / smallest maze": (naive[-1] / naive[0], "report"),
+    }
+    return {k: {"value": v, "ok": ok} for k, (v, ok) in checks.items()}
+
+
+def print_scale(rows, checks, out=sys.stdout):
+    print(f"{'maze':10} {'states':>9} " + " ".join(f"{n:>10}" for n in SCALE_LEARNERS)
+          + "   (ns/step)", file=out)
+    for label, row in rows.items():
+        print(f"{label:10} {row['states']:9d} "
+              + " ".join(f"{row[n]['ns_per_step']:10.1f}" for n in SCALE_LEARNERS), file=out)
+    print(file=out)
+    for name, check in checks.items():
+        verdict = "" if check["ok"] == "report" else ("PASS" if check["ok"] else "FAIL")
+        print(f"{name:42} {check['value']:7.2f}  {verdict}", file=out)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="python -m jobs.bench",
                                      description=__doc__.split("\n")[0])
@@ -207,7 +317,31 @@ def main(argv=None):
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     parser.add_argument("--baseline", metavar="REV",
                         help="also time the core of this git revision, interleaved")
+    parser.add_argument("--beyond", action="store_true",
+                        help="time the learners beyond the paper (issue 19) instead")
+    parser.add_argument("--scale", action="store_true",
+                        help="ns/step against maze size, 10x10 to 1000x1000, instead")
+    parser.add_argument("--naive-work", type=int, default=200_000_000,
+                        help="--scale: SAP updates naive may take per maze")
     args = parser.parse_args(argv)
+    if args.scale:
+        rows = measure_scale(SCALE_SIZES, args.steps, args.naive_work)
+        checks = verdicts_scale(rows)
+        print_scale(rows, checks)
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump({"scale": rows, "checks": checks}, f, indent=2)
+        return 0
+    if args.beyond:
+        if args.steps < 1_000_000:
+            parser.error("--steps must be >= 1000000 (the issue's minimum)")
+        rows = measure_beyond(args.steps, max(1, args.repeat))
+        checks = verdicts_beyond(rows)
+        print_report(rows, checks)
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump({"systems": rows, "checks": checks}, f, indent=2)
+        return 0
     if args.steps < 1_000_000:
         parser.error("--steps must be >= 1000000 (the issue's minimum)")
     try:

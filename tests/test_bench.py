@@ -71,3 +71,34 @@ def test_a_measurement_reports_every_system_in_both_columns(monkeypatch):
 def test_fewer_steps_than_the_issue_asks_for_are_refused():
     with pytest.raises(SystemExit):
         bench.main(["--steps", "999999"])
+
+
+def test_the_beyond_measurement_reports_every_new_system_and_its_checks(monkeypatch):
+    small = qlambda.generate_maze(0, size=10, blocked=0.2, seed=1)
+    monkeypatch.setattr(bench.qlambda, "generate_maze", lambda *a, **k: small)
+    rows = bench.measure_beyond(steps=20_000, repeat=1)
+    for name in ("fast", *bench.BEYOND):
+        for lam in bench.LAMBDAS:
+            label = qlambda.learners.entry(name).system(lam)
+            assert rows[label]["ns_per_step"] > 0, f"no time for {label}"
+    for rate in bench.EXPLORATION:
+        assert rows[f"Fast Watkins Q(0.95) @{rate:g}"]["ns_per_step"] > 0, rate
+    checks = bench.verdicts_beyond(rows)
+    assert "Watkins max/min across exploration (<= 1.2)" in checks, sorted(checks)
+    assert sum("/ Q-learning" in k for k in checks) == 4, sorted(checks)
+    bench.print_report(rows, checks, io.StringIO())
+    json.dumps({"systems": rows, "checks": checks})
+
+
+def test_the_scale_measurement_times_every_learner_at_every_size():
+    rows = bench.measure_scale((6, 10), steps=5_000, naive_work=1_000_000)
+    assert list(rows) == ["6x6", "10x10"], list(rows)
+    for label, row in rows.items():
+        for name in bench.SCALE_LEARNERS:
+            assert row[name]["ns_per_step"] > 0, f"{label}: no time for {name}"
+    assert rows["10x10"]["naive"]["steps"] == 2_500, "naive's steps follow its work budget"
+    checks = bench.verdicts_scale(rows)
+    out = io.StringIO()
+    bench.print_scale(rows, checks, out)
+    assert "Fast max/min across maze sizes" in out.getvalue()
+    json.dumps({"scale": rows, "checks": checks})

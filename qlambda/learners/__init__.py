@@ -104,7 +104,8 @@ def make_learner(name: str, n_states: int, n_actions: int, **options) -> Learner
     lam, beta, alpha0 and trace for every learner, and each learner's own (Fast Q(lambda):
     rescale_threshold, trace_floor, rescale; PW: cutoff, pw_rate; the three lazy learners
     beyond the paper: rescale_threshold, trace_floor). Sarsa and Watkins need a_next in
-    update() (Learner.needs_next_action). Bad options raise ValueError naming the option, before anything is allocated.
+    update() (Learner.needs_next_action). Bad options raise ValueError naming the option,
+    before anything is allocated.
     """
     return Learner(name, n_states, n_actions, **options)
 
