@@ -22,7 +22,9 @@ and idle workers at the end.
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -58,8 +60,18 @@ def parent_numbers(store: Path) -> dict[str, float]:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    workdir = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="qlambda-bench-"))
-    workdir.mkdir(parents=True, exist_ok=True)
+    if args.keep:
+        Path(args.keep).mkdir(parents=True, exist_ok=True)
+        return bench(args, Path(args.keep))
+    workdir = Path(tempfile.mkdtemp(prefix="qlambda-bench-"))
+    try:
+        return bench(args, workdir)
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+        print(f"bench: removed {workdir} (--keep DIR keeps the store and the report)")
+
+
+def bench(args: argparse.Namespace, workdir: Path) -> int:
     cmd = [sys.executable, "-m", "jobs.sweep", *args.overrides]
     print(f"bench: {' '.join(cmd[1:])} in {workdir} on {os.cpu_count()} cores", flush=True)
     started = time.perf_counter()
@@ -86,19 +98,22 @@ def main(argv: list[str] | None = None) -> int:
           f"{params.get('workers', '?')} workers")
     print(f"bench:   startup + imports + Table 1 report: {wall - sweep_wall:.1f} s")
     efficiency = parallel_efficiency(n, params)
-    nan = float("nan")
-    phase, machine = n.get("run_phase_s", nan), n.get("machine_cpu_s", nan)
-    runs, actors = n.get("runs_cpu_s", 0.0), n.get("actors_cpu_s", nan)
-    driver, ray_own = n.get("driver_cpu_s", nan), n.get("ray_cpu_s", nan)
-    print(f"bench: run phase (first run handed to a worker .. last result recorded): "
-          f"{phase:.1f} s wall; in it the machine's {os.cpu_count()} cores were busy "
-          f"{machine:.1f} of {os.cpu_count() * phase:.1f} CPU-s: the runs {runs:.1f}, the "
-          f"actors around their runs {actors - runs:.1f}, the driver {driver:.1f}, Ray's "
-          f"own processes {ray_own:.1f}, other programs {machine - actors - driver - ray_own:.1f}")
-    print(f"bench: parallel efficiency = run CPU / (workers x run phase) = "
-          f"{n.get('runs_cpu_s', 0):.1f} / ({params.get('workers', '?')} x "
-          f"{n.get('run_phase_s', float('nan')):.1f}) = {efficiency:.3f} "
-          f"(target >= 0.9: {'MET' if efficiency >= 0.9 else 'MISSED'})")
+    if math.isnan(efficiency):
+        print("bench: no run phase recorded (nothing ran, or a sweep older than the "
+              "run-phase account): no parallel efficiency")
+    else:
+        phase, machine = n["run_phase_s"], n.get("machine_cpu_s", float("nan"))
+        runs, actors = n.get("runs_cpu_s", 0.0), n.get("actors_cpu_s", 0.0)
+        driver, ray_own = n.get("driver_cpu_s", 0.0), n.get("ray_cpu_s", 0.0)
+        print(f"bench: run phase (first run handed to a worker .. last result recorded): "
+              f"{phase:.1f} s wall; in it the machine's {os.cpu_count()} cores were busy "
+              f"{machine:.1f} of {os.cpu_count() * phase:.1f} CPU-s: the runs {runs:.1f}, "
+              f"the actors around their runs {actors - runs:.1f}, the driver {driver:.1f}, "
+              f"Ray's own processes {ray_own:.1f}, other programs "
+              f"{machine - actors - driver - ray_own:.1f}")
+        print(f"bench: parallel efficiency = run CPU / (workers x run phase) = {runs:.1f} / "
+              f"({params.get('workers', '?')} x {phase:.1f}) = {efficiency:.3f} (target "
+              f">= 0.9: {'MET' if efficiency >= 0.9 else 'MISSED'})")
     print(f"bench: wall time target < 180 s: {'MET' if wall < 180 else 'MISSED'}")
     return 0
 

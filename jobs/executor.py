@@ -141,11 +141,12 @@ class RayCluster:
         """Raise RayDied if the local Ray's raylet has exited (a cluster: never)."""
         if not self.opts.is_local or not ray.is_initialized():
             return
-        cause = None
+        cause, killed = None, False
         if self._raylet is not None:
             code = self._raylet.poll()
             if code is not None:
                 cause = f"its raylet (pid {self._raylet.pid}) {_exit_status(code)}"
+                killed = code < 0 and -code != signal.SIGABRT
         elif self._node_id and time.monotonic() - self._polled >= NODE_POLL_S:
             self._polled = time.monotonic()
             with contextlib.suppress(Exception):  # a GCS that does not answer: ray.wait tells
@@ -153,7 +154,7 @@ class RayCluster:
                 if not alive.get(self._node_id, True):
                     cause = "Ray marked the local node dead"
         if cause is not None:
-            raise RayDied(cause, self.logs, self.restarts)
+            raise RayDied(cause, self.logs, self.restarts, killed)
 
     def processes(self) -> dict[int, float]:
         """CPU seconds so far of every process of the local Ray this process started: its
@@ -193,10 +194,12 @@ class RayDied(SetupError):
     """The local Ray's raylet exited: the message says how, Ray's own account of why (the
     last error in its log) and the log to read."""
 
-    def __init__(self, cause: str, logs: Path | None, restarts: int = 0):
+    def __init__(self, cause: str, logs: Path | None, restarts: int = 0,
+                 killed: bool = False):
+        """``killed``: by a signal other than an abort, so its log's errors are not why."""
         self.cause, self.logs = cause, logs
         log = logs / "raylet.out" if logs else session_logs() / "raylet.out"
-        told = raylet_error(log)
+        told = raylet_error(log, fatal_only=killed)
         agent = re.search(r"agent_name = (\w+)", told or "")  # the raylet follows its agents
         read = f"{log} and {log.parent / agent.group(1)}.log" if agent else str(log)
         again = " again, after a restart" if restarts else ""
@@ -222,9 +225,9 @@ def session_logs() -> Path:
 _LOG_LINE = re.compile(r"^\[[^\]]* ([EF]) \d+ \d+\]\s*(?:\(raylet\)\s*)?(.*)$")
 
 
-def raylet_error(log: Path) -> str | None:
+def raylet_error(log: Path, fatal_only: bool = False) -> str | None:
     """Ray's own account of why its raylet stopped: the last fatal line of its log, else
-    the last error line (None: nothing readable)."""
+    (unless ``fatal_only``) the last error line; None: nothing of the kind."""
     try:
         with open(log, "rb") as handle:
             handle.seek(0, os.SEEK_END)
@@ -237,7 +240,7 @@ def raylet_error(log: Path) -> str | None:
         match = _LOG_LINE.match(line)
         if match:
             found[match.group(1)] = match.group(2).strip()
-    return found.get("F") or found.get("E")
+    return found.get("F") or (None if fatal_only else found.get("E"))
 
 
 def _exit_status(code: int) -> str:
@@ -539,9 +542,9 @@ class Outcome:
     cpu_seconds: float = 0.0
     run_phase_s: float = 0.0  # from the first run handed to an actor to the last recorded
     driver_cpu_s: float = 0.0  # the driver's own CPU seconds over the run phase
-    machine_cpu_s: float = float("nan")  # CPU seconds the whole machine was busy in it
-    actors_cpu_s: float = float("nan")  # of which the actors' processes (runs and around)
-    ray_cpu_s: float = float("nan")  # and the local Ray's own processes (raylet, GCS, ...)
+    machine_cpu_s: float = 0.0  # CPU seconds the whole machine was busy in it (NaN: no /proc)
+    actors_cpu_s: float = 0.0  # of which the local actors' processes (runs and around them)
+    ray_cpu_s: float = 0.0  # and the local Ray's own processes (raylet, GCS, agents, ...)
     ray_restarts: int = 0
     signal: int | None = None
 

@@ -216,11 +216,11 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
     from jobs.executor import RayCluster, Workers
     from jobs.worker import learners_of
 
-    learners = learners_of(the_plan.todo)
+    learners, compile_s = learners_of(the_plan.todo), 0.0
     if the_plan.todo and sweep.cluster.is_local:
         # once, here, before the actors start: they load what this wrote to the kernel cache
         # (actors on a cluster warm up themselves, one compiling per node)
-        result["compile_s"] = compile_kernels(learners)
+        compile_s = compile_kernels(learners)
     cluster = RayCluster(sweep.cluster) if the_plan.todo else None
     with cluster or contextlib.nullcontext():
         workers = Workers(cluster, lambda: _start_pool(sweep, cluster, worker_cls, learners),
@@ -254,8 +254,7 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
         tracker.close_orphans(parent_id)
         tracker.log_artifact(parent_id, schema.A_RUNS, _runs_listing(sweep, runs))
         tracker.end_parent(parent_id, status, parent_metrics(
-            the_plan, outcome, started, cluster, tracker, workers and workers.pool,
-            result.get("compile_s", 0.0)))
+            the_plan, outcome, started, cluster, tracker, workers and workers.pool, compile_s))
     result["outcome"] = outcome
     _report(sweep, tracker, parent_id, out)
     _summary(sweep, the_plan, outcome, tracker, parent_id, started, out)

@@ -22,7 +22,7 @@ from jobs import executor
 from jobs import sweep as sweep_mod
 from jobs.errors import EXIT_INTERNAL, cli_errors
 
-START_DELAY_S = 3.0  # each actor takes this long to start: the kill lands while we wait
+START_DELAY_S = 2.0  # each actor takes this long to start: the kill lands while we wait
 DETECT_S = 5.0  # a dead raylet must be noticed within this
 
 
