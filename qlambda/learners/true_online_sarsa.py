@@ -32,13 +32,15 @@ phi_t = (gamma lambda)^t and e = phi_t l' (fast.py):
 - a trial's end: e <- 0 is an epoch closed with factor 0 (lazy_td.py), Q_old <- 0;
   rescales as in fast.py. The step is lazy_td.py's with kind TRUE_ONLINE.
 
-So the lazy form is exact for any constant alpha. The dutch trace's own (1 - alpha) factor
-is the step-size of that entry's latest update; with alpha_k = alpha0 / k^beta the dense
-algorithm itself is defined for one step-size per step (JMLR 2016 treat a time-dependent
-alpha_t by moving it inside e), not for each SAP's own rate, and "each SAP's own rate" has
-no single true online reference to be exact against. So this learner takes beta = 0 only:
-beta > 0 is refused (ValueError naming beta), as are replacing traces (its traces are the
-dutch ones: trace must be "accumulating", the default, which here means dutch).
+So the lazy form is exact for any constant alpha, and the differential tests
+(tests/test_beyond.py) hold it to 1e-8 against the dense algorithm (naive_true_online.py).
+The published algorithm has one alpha a time step, shared by its dutch trace and its
+weight step; Table 1's alpha_k = alpha0 / k^beta are each SAP's own, which it does not
+define. (A per-step alpha_t could be carried inside e, e <- gamma lambda e + alpha_t (1 -
+gamma lambda e . x) x, and lazily A <- (1 - alpha_t) A + alpha_t / phi_t, but that is a
+variant of our own with no dense reference here.) So this learner takes beta = 0 only: beta
+> 0 is refused (ValueError naming beta), as are replacing traces (its traces are the dutch
+ones: trace must be "accumulating", the default, which here means dutch).
 """
 
 from ..jit import inlined
