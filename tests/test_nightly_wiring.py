@@ -302,11 +302,11 @@ def test_postgres_is_the_major_version_compose_runs(stack):
 
 def submit_nightly(stack: Stack, *overrides: str) -> subprocess.CompletedProcess:
     """What the compose nightly service's cron runs, with .env's NIGHTLY_OVERRIDES set to
-    the smoke preset and the claims left to the unit tests (the smoke runs are too short
-    to bear them out)."""
+    the smoke preset on 5 mazes (the fewest a paired comparison judges) and the claims left
+    to the unit tests (the smoke runs are too short to bear them out)."""
     service = compose()["services"]["nightly"]
     env = stack.env(service["environment"])
-    env["NIGHTLY_OVERRIDES"] = "experiment=smoke nightly.claims_must_hold=none"
+    env["NIGHTLY_OVERRIDES"] = "experiment=smoke maze.count=5 nightly.claims_must_hold=none"
     env["QLAMBDA_ENV_FILE"] = str(stack.root / "no-saved-env")  # not under cron here
     result = subprocess.run([str(REPO / "deploy" / "nightly-job.sh"), *overrides], env=env,
                             capture_output=True, text=True, timeout=600, cwd=stack.root)
@@ -372,11 +372,11 @@ def test_three_nightlies_through_the_deployment(stack):
     now = nightly.night_from_store(stack.tracking_uri, run2.info.run_id)
     assert {r.system: r.total.mean for r in now.rows} == {
         r.system: r.total.mean for r in before.rows}, "two nightlies of one code differ"
-    assert len(now.rows) == 3 and all(r.n_runs == 2 for r in now.rows), now.rows
+    assert len(now.rows) == 3 and all(r.n_runs == 5 for r in now.rows), now.rows
 
-    # night 3: an injected regression (another discount, no tolerance) fails the nightly
-    third = submit_nightly(stack, "nightly.date=2026-01-03", "run.gamma=0.95",
-                           "nightly.total_tolerance=0")
+    # night 3: an injected regression (half the goal reward: every total falls far, on every
+    # maze, so the paired change is significant) fails the nightly
+    third = submit_nightly(stack, "nightly.date=2026-01-03", "run.goal_reward=500")
     assert third.returncode != 0, explain(third, stack)
     assert "REGRESSION" in third.stdout and re.search(r"total performance of .+ moved",
                                                       third.stdout), explain(third, stack)
