@@ -375,7 +375,7 @@ class WorkerPool:
         """Block until one actor is placed (within ``timeout_s``: a cluster without room
         fails here, before the parent run exists), then until one has warmed its kernels
         (no timeout: a compile takes what it takes, and one that fails raises SetupError).
-        ``check`` is called every second at most (RayCluster.check: a dead local Ray).
+        ``check`` is called at least every second (RayCluster.check: a dead local Ray).
         ``loading``: the driver compiled the kernels, the actors only load them."""
         check = check or (lambda: None)
         started = time.monotonic()
