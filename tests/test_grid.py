@@ -134,7 +134,7 @@ def _reject(overrides, *needles):
     (["systems.baseline=null", "systems.algorithms=[]"], ["empty", "systems"]),
     (["+bogus=1"], ["bogus"]),
     (["+maze.colour=red"], ["maze.colour"]),
-    (["systems.algorithms=[sarsa]"], ["sarsa"]),
+    (["systems.algorithms=[tree_backup]"], ["tree_backup"]),  # not a learner here
     (["systems.trace=dutch"], ["systems.trace", "dutch"]),
     (["maze.blocked=0.95"], ["maze.blocked"]),
     (["maze.size=2"], ["maze.size"]),
