@@ -68,10 +68,9 @@ class PackageLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocato
     """numba's locator for qlambda's functions: the source version's folder, then the
     module's path inside the package (numba's mixin supplies the content stamp)."""
 
-    def __init__(self, py_func, py_file):
+    def __init__(self, py_func, py_file, inside):
         self._py_file = py_file
         self._lineno = py_func.__code__.co_firstlineno
-        inside = pathlib.Path(py_file).resolve().parent.relative_to(PACKAGE)
         self._cache_path = str(folder() / "qlambda" / inside)
 
     def get_cache_path(self):
@@ -80,10 +79,15 @@ class PackageLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocato
     @classmethod
     def from_function(cls, py_func, py_file):
         try:
-            pathlib.Path(py_file).resolve().relative_to(PACKAGE)
+            inside = pathlib.Path(py_file).resolve().parent.relative_to(PACKAGE)
         except ValueError:
             return None  # not ours
-        return super().from_function(py_func, py_file)
+        locator = cls(py_func, py_file, inside)
+        try:
+            locator.ensure_cache_path()
+        except OSError:  # unwritable: numba's other locators take it
+            return None
+        return locator
 
 
 def is_cached(dispatcher) -> bool:

@@ -11,16 +11,16 @@ line that names numba and the kernel.
 
 from __future__ import annotations
 
-import importlib
 import time
 from collections.abc import Callable, Iterable, Mapping
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
 from . import _cache, loop
 from .experiment import Schedule, run_learner
-from .jit import compiling
+from .jit import compiling, kernel_label
 from .learners import REGISTRY, Learner, entry, options_of
 from .maze import generate_maze
 
@@ -38,15 +38,19 @@ def variants(names: Iterable[str] | None = None) -> list[tuple[str, dict]]:
     return [(name, dict(v)) for name in chosen for v in entry(name).variants]
 
 
-def modules(learners: Learners = None) -> dict[str, tuple[str, dict]]:
+def kernel_modules(learners: Learners = None) -> dict[ModuleType, tuple[str, dict]]:
     """The kernel modules `learners` run on, each with a (name, options) that selects it."""
     found = {}
     for item in variants() if learners is None else learners:
         name, options = (item, {}) if isinstance(item, str) else (item[0], dict(item[1]))
         options = {**TINY_OPTIONS, **options}
-        module = entry(name).kernel_module(options_of(name, **options))
-        found.setdefault(module.__name__, (name, options))
+        found.setdefault(entry(name).kernel_module(options_of(name, **options)), (name, options))
     return found
+
+
+def modules(learners: Learners = None) -> dict[str, tuple[str, dict]]:
+    """kernel_modules by module name."""
+    return {module.__name__: chosen for module, chosen in kernel_modules(learners).items()}
 
 
 def warm_up(learners: Learners = None, *, step_api: bool = True,
@@ -55,7 +59,8 @@ def warm_up(learners: Learners = None, *, step_api: bool = True,
     learner if None): each one's whole-run kernel, and with step_api its step, replay,
     settle and the maze walk too. Returns the seconds spent compiling or waiting for
     another process's compile (0 when everything loaded); `progress` hears of either."""
-    pending = {m: v for m, v in modules(learners).items() if (m, step_api) not in _warm}
+    pending = {m: v for m, v in kernel_modules(learners).items()
+               if (m.__name__, step_api) not in _warm}
     if not pending:
         return 0.0
     if all(_cache.is_cached(fn) for m in pending for fn in _entry_points(m, step_api)):
@@ -69,17 +74,13 @@ def warm_up(learners: Learners = None, *, step_api: bool = True,
 
     with _cache.compile_lock(on_wait=waiting):
         if progress:
-            progress(f"compiling kernels (once per code version): {', '.join(_labels(pending))}")
+            progress("compiling kernels (once per code version): "
+                     f"{', '.join(map(kernel_label, pending))}")
         _exercise_all(pending, step_api)
     return time.perf_counter() - started
 
 
-def _labels(pending) -> list[str]:
-    return [m.rsplit(".", 1)[-1] for m in pending]
-
-
-def _entry_points(module_name: str, step_api: bool) -> list:
-    module = importlib.import_module(module_name)
+def _entry_points(module: ModuleType, step_api: bool) -> list:
     built = loop.kernels(module)
     if not step_api:
         return [built.run_block]
@@ -88,12 +89,12 @@ def _entry_points(module_name: str, step_api: bool) -> list:
 
 def _exercise_all(pending, step_api: bool) -> None:
     tiny = generate_maze(**TINY)
-    for module_name, (name, options) in pending.items():
-        with compiling(module_name.rsplit(".", 1)[-1]):
+    for module, (name, options) in pending.items():
+        with compiling(module):
             _exercise(Learner(name, tiny.n_states, tiny.n_actions, **options), tiny, step_api)
-        _warm.add((module_name, False))
+        _warm.add((module.__name__, False))
         if step_api:
-            _warm.add((module_name, True))
+            _warm.add((module.__name__, True))
 
 
 def _exercise(learner: Learner, tiny, step_api: bool) -> None:

@@ -132,7 +132,7 @@ def run_learner(learner: learners.Learner, maze: Maze, schedule: Schedule) -> Ru
     args = (maze.next_state, maze.start_state, maze.goal_state, state_rng)
     loop_settings = (schedule.steps, schedule.p_max_start, schedule.p_max_end,
                      schedule.step_reward, schedule.goal_reward, schedule.episodic)
-    with compiling(learner.kernel.__name__.rsplit(".", 1)[-1]):
+    with compiling(learner.kernel):
         run_block(learner.state, *args, 0, 0, *loop_settings, s)
     for begin, length in schedule.chunks():
         cpu0 = time.thread_time()

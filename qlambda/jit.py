@@ -34,10 +34,16 @@ class KernelCompileError(RuntimeError):
     """numba could not compile a kernel (an unsupported numba or llvmlite, say)."""
 
 
+def kernel_label(module) -> str:
+    """A learner kernel module's short name, as messages give it: "fast"."""
+    return module.__name__.rsplit(".", 1)[-1]
+
+
 @contextmanager
-def compiling(label: str):
+def compiling(module):
     """Turn a numba compile error inside into KernelCompileError: one line naming numba and
-    the kernel."""
+    the kernels of the learner module."""
+    label = kernel_label(module)
     try:
         yield
     except errors.NumbaError as error:
