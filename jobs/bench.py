@@ -326,34 +326,26 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.scale:
         rows = measure_scale(SCALE_SIZES, args.steps, args.naive_work)
-        checks = verdicts_scale(rows)
-        print_scale(rows, checks)
-        if args.json:
-            with open(args.json, "w") as f:
-                json.dump({"scale": rows, "checks": checks}, f, indent=2)
-        return 0
-    if args.beyond:
-        if args.steps < 1_000_000:
-            parser.error("--steps must be >= 1000000 (the issue's minimum)")
-        rows = measure_beyond(args.steps, max(1, args.repeat))
-        checks = verdicts_beyond(rows)
-        print_report(rows, checks)
-        if args.json:
-            with open(args.json, "w") as f:
-                json.dump({"systems": rows, "checks": checks}, f, indent=2)
-        return 0
+        return report(rows, verdicts_scale(rows), print_scale, "scale", args.json)
     if args.steps < 1_000_000:
         parser.error("--steps must be >= 1000000 (the issue's minimum)")
+    if args.beyond:
+        rows = measure_beyond(args.steps, max(1, args.repeat))
+        return report(rows, verdicts_beyond(rows), print_report, "systems", args.json)
     try:
         baseline = jobs_baseline.load(args.baseline) if args.baseline else None
     except jobs_baseline.BaselineError as error:
         parser.error(f"--baseline {args.baseline}: {error}")
     rows = measure(args.steps, max(1, args.repeat), args.naive_steps, baseline)
-    checks = verdicts(rows)
-    print_report(rows, checks)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"systems": rows, "checks": checks}, f, indent=2)
+    return report(rows, verdicts(rows), print_report, "systems", args.json)
+
+
+def report(rows, checks, show, key, json_path) -> int:
+    """Print the figures and their checks; with --json, also write them under `key`."""
+    show(rows, checks)
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump({key: rows, "checks": checks}, f, indent=2)
     return 0
 
 
