@@ -37,6 +37,10 @@ TAG_WORKER = "qlambda.worker"  # host:pid of the actor that produced the result
 TAG_PACKAGES = "qlambda.packages"  # "numpy=... numba=... ray=..." on every child run
 TAG_DRIVER = "qlambda.driver"  # host:pid of the sweep's driver (finds stale RUNNING sweeps)
 TAG_HEARTBEAT = "qlambda.heartbeat"  # parent: epoch seconds of its driver's last sign of life
+# MLflow 3's UI opens an untagged experiment in its GenAI view ("Send your first trace"),
+# its runs behind a toggle; this kind opens it on the runs table.
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
+EXPERIMENT_KIND = "custom_model_development"
 HEARTBEAT_S = 30.0  # how often a driver renews its heartbeat (one tag write)
 LEASE_S = 180.0  # a claim whose driver gave no sign of life for this long is abandoned
 FINISHED, FAILED, KILLED, RUNNING = "FINISHED", "FAILED", "KILLED", "RUNNING"
@@ -241,10 +245,14 @@ class Tracker:
                             "restore it (mlflow experiments restore) or set tracking.experiment")
         if exp is not None:
             self.experiment_id = exp.experiment_id
+            if create and exp.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:
+                self._write("tag experiment", self.client.set_experiment_tag,
+                            self.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
         elif create:
             self.experiment_id = self._write(
                 "create experiment", self.client.create_experiment, self.experiment_name,
-                artifact_location=self.artifact_location)
+                artifact_location=self.artifact_location,
+                tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND})
         return self.experiment_id
 
     def ensure_experiment(self) -> str:

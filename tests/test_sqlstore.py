@@ -183,3 +183,19 @@ def test_child_runs_are_what_search_runs_returns(trackers):
         assert a.info.to_proto() == b.info.to_proto()
         assert (a.data.params, a.data.tags) == (b.data.params, b.data.tags)
         assert repr(sorted(a.data.metrics.items())) == repr(sorted(b.data.metrics.items()))
+
+
+def test_experiment_opens_on_runs_in_mlflow_ui(tmp_store):
+    """MLflow 3's UI shows an experiment without mlflow.experimentKind in its GenAI view,
+    runs hidden; the sweep's experiment carries the kind that opens it on the runs table,
+    also when the experiment was created elsewhere without it."""
+    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides])
+    tracker = tracking.Tracker(sweep.tracking)
+    exp_id = tracker.ensure_experiment()
+    tags = tracker.client.get_experiment(exp_id).tags
+    assert tags.get("mlflow.experimentKind") == "custom_model_development", tags
+    tracker.client.delete_experiment_tag(exp_id, "mlflow.experimentKind")
+    tracking.Tracker(sweep.tracking).ensure_experiment()
+    tags = tracker.client.get_experiment(exp_id).tags
+    assert tags.get("mlflow.experimentKind") == "custom_model_development", \
+        "an existing experiment without the kind is tagged when a sweep opens it"
