@@ -281,7 +281,7 @@ COMPARED = ("final_performance", "total_performance", "goals", "updates_per_step
 def undisturbed(specs) -> dict[str, dict[str, float]]:
     """The metrics each point gets when nothing goes wrong: run here, in this process (the
     core gives the same bits in any process)."""
-    from jobs.worker import WorkerCore
+    from jobs.run.worker import WorkerCore
 
     core, out = WorkerCore(), {}
     for spec in specs:

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numba
 
-from jobs.grid import RunSpec
-from jobs.worker import WorkerCore
+from jobs.run.grid import RunSpec
+from jobs.run.worker import WorkerCore
 from qlambda import KernelCompileError
 
 

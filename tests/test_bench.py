@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import qlambda
-from jobs import bench
+from jobs.ops import bench
 from qlambda.experiment import random_walk
 
 

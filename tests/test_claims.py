@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 
-from jobs import claims, schema
-from jobs.claims import FAIL, INCONCLUSIVE, NA, PASS
-from jobs.paper import load_table
+from jobs import schema
+from jobs.report import claims
+from jobs.report.claims import FAIL, INCONCLUSIVE, NA, PASS
+from jobs.report.paper import load_table
+from jobs.report.stats import Row, Stat
 from jobs.schema import system_name
-from jobs.stats import Row, Stat
 
 PAPER_BETA = {0.0: 0.0, 0.5: 0.0, 0.7: 0.1, 0.9: 0.2, 0.95: 0.3, 0.99: 0.4}
 MAZES = 20

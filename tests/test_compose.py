@@ -167,7 +167,7 @@ def test_the_nightly_job_submits_jobs_nightly_with_a_config_that_composes(servic
     command = submitted(job, tmp_path)
     assert command[:3] == ["python", "-m", "jobs.nightly"], command
     assert importlib.util.find_spec("jobs.nightly") is not None, "jobs.nightly does not exist"
-    from jobs.nightly import compose_config
+    from jobs.ops.nightly import compose_config
 
     config = compose_config(command[3:])
     assert config.preset == "table1", "the nightly's default preset is not table1"

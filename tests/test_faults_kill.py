@@ -15,8 +15,8 @@ from conftest import SMOKE, assert_store_holds_grid, run_cli, runs_in, start_cli
 from fault_workers import FaultyWorker, running_pid, set_faults
 
 from jobs import schema
-from jobs import sweep as sweep_mod
-from jobs.tracking import TAG_ATTEMPTS, TAG_WORKER
+from jobs.run import sweep as sweep_mod
+from jobs.run.tracking import TAG_ATTEMPTS, TAG_WORKER
 
 
 def statuses(uri: str) -> dict[str, list[str]]:

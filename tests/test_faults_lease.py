@@ -7,8 +7,8 @@ from __future__ import annotations
 from conftest import SMOKE, assert_store_holds_grid, runs_in, start_cli
 
 from jobs import schema
-from jobs import sweep as sweep_mod
-from jobs.tracking import Tracker
+from jobs.run import sweep as sweep_mod
+from jobs.run.tracking import Tracker
 
 # 12 runs of 2M steps on one worker per driver: both are still busy when the other starts
 GRID = [*SMOKE, "seeds=[0,1]", "run.steps=2000000", "run.monitor_every=100000",

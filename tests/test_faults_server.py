@@ -14,8 +14,8 @@ from conftest import SMOKE, assert_store_holds_grid, runs_in, wait_for
 from fault_workers import FaultyWorker, set_faults
 
 from jobs import schema
-from jobs import sweep as sweep_mod
 from jobs.errors import EXIT_ABORTED, cli_errors
+from jobs.run import sweep as sweep_mod
 
 pytestmark = pytest.mark.usefixtures("ray_local")
 GRID = [*SMOKE, "seeds=[0,1]"]  # 12 short runs, stretched to ~0.4 s each by delay_s

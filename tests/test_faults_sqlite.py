@@ -14,7 +14,7 @@ from conftest import SMOKE, assert_store_holds_grid, runs_in, wait_for
 from fault_workers import FaultyWorker, set_faults
 
 from jobs import schema
-from jobs import sweep as sweep_mod
+from jobs.run import sweep as sweep_mod
 
 pytestmark = pytest.mark.usefixtures("ray_local")
 HOLD_S = 4.0
@@ -64,7 +64,7 @@ def test_a_fresh_store_appears_complete_or_not_at_all(tmp_store):
     unusable for good: the store's path only ever holds a complete store."""
     import sqlite3
 
-    from jobs.tracking import Tracker
+    from jobs.run.tracking import Tracker
 
     sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides])
     path = tmp_store.dir / "mlflow.db"

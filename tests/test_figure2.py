@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from matplotlib import image
 
-from jobs import figure2, figures
+from jobs.report import figure2, figures
 
 
 @pytest.fixture(scope="module")

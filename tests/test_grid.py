@@ -9,8 +9,8 @@ import pytest
 
 import qlambda
 from jobs.errors import UserError
-from jobs.grid import RunSpec, parse_sweep, plan, run_key, sweep_id
-from jobs.sweep import compose_config, load_sweep, resolve
+from jobs.run.grid import RunSpec, parse_sweep, plan, run_key, sweep_id
+from jobs.run.sweep import compose_config, load_sweep, resolve
 
 TABLE1_SYSTEMS = {("q", 0.0, 0.0)} | {
     (a, lam, beta) for a in ("fast", "pw")

@@ -19,9 +19,9 @@ from conftest import assert_one_line_error, subprocess_env
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jobs import sweep as sweep_mod
 from jobs.errors import EXIT_USAGE, UserError
-from jobs.grid import parse_sweep
+from jobs.run import sweep as sweep_mod
+from jobs.run.grid import parse_sweep
 
 FAST = settings(max_examples=60, deadline=None, database=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture,

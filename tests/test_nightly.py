@@ -21,12 +21,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jobs import nightly, schema
-from jobs.claims import Claim
+from jobs import schema
 from jobs.errors import UserError
-from jobs.nightly import Finding, Night, Options, compare
-from jobs.results import Excluded, Selection
-from jobs.stats import Row, Stat
+from jobs.ops import nightly
+from jobs.ops.nightly import Finding, Night, Options, compare
+from jobs.report.claims import Claim
+from jobs.report.results import Excluded, Selection
+from jobs.report.stats import Row, Stat
 
 OPTS = Options(total_tolerance=0.02, cpu_tolerance=0.25, min_cpu_s=0.05,
                claims_must_hold=(5, 6, 7),

@@ -328,7 +328,7 @@ def nightly_parents(stack: Stack) -> list:
 def summary_of(stack: Stack, run_id: str) -> str:
     from mlflow import MlflowClient
 
-    from jobs.nightly import SUMMARY_ARTIFACT
+    from jobs.ops.nightly import SUMMARY_ARTIFACT
 
     client = MlflowClient(tracking_uri=stack.tracking_uri)
     return Path(client.download_artifacts(run_id, SUMMARY_ARTIFACT,
@@ -342,9 +342,9 @@ def explain(result: subprocess.CompletedProcess, stack: Stack) -> str:
 
 
 def test_three_nightlies_through_the_deployment(stack):
-    from jobs import nightly
-    from jobs.grid import TrackingOptions
-    from jobs.tracking import Tracker
+    from jobs.ops import nightly
+    from jobs.run.grid import TrackingOptions
+    from jobs.run.tracking import Tracker
 
     # night 1: nothing to compare with but the paper
     first = submit_nightly(stack, "nightly.date=2026-01-01")

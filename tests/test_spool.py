@@ -7,7 +7,8 @@ import subprocess
 import time
 from types import SimpleNamespace
 
-from jobs import schema, spool, tracking
+from jobs import schema
+from jobs.run import spool, tracking
 
 
 def test_a_live_process_of_this_host_is_alive_and_gone_once_it_exits():

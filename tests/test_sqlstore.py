@@ -1,4 +1,4 @@
-"""jobs.sqlstore writes a child run in one transaction per call on the SQLite store: it must
+"""jobs.run.sqlstore writes a child run in one transaction per call on the SQLite store: it must
 leave exactly the rows MLflow's client API leaves (run, tags, params, metric history, latest
 metrics, status) and its bulk curve reads must return what get_metric_history returns. If an
 MLflow upgrade changes what a run is made of, these tests fail first."""
@@ -11,8 +11,9 @@ import sqlite3
 import pytest
 from conftest import SMOKE
 
-from jobs import schema, sqlstore, tracking
-from jobs import sweep as sweep_mod
+from jobs import schema
+from jobs.run import sqlstore, tracking
+from jobs.run import sweep as sweep_mod
 
 NOW = 1_700_000_000_000
 

@@ -12,10 +12,11 @@ import pytest
 from conftest import SMOKE, runs_in
 
 import qlambda
-from jobs import nightly, schema
-from jobs import sweep as sweep_mod
-from jobs.grid import RunSpec
-from jobs.worker import WorkerCore
+from jobs import schema
+from jobs.ops import nightly
+from jobs.run import sweep as sweep_mod
+from jobs.run.grid import RunSpec
+from jobs.run.worker import WorkerCore
 
 pytestmark = pytest.mark.usefixtures("ray_local")
 DETERMINISTIC = ("curve", "block_ends", "final_performance", "total_performance", "updates",
@@ -188,7 +189,7 @@ def test_curve_resolution_is_deliberate(tmp_store):
 
 
 def test_the_table1_report_is_called_with_the_parent_run(tmp_store, monkeypatch):
-    from jobs import table1
+    from jobs.report import table1
 
     calls = []
     monkeypatch.setattr(table1, "report_for_sweep",

@@ -13,9 +13,9 @@ from conftest import SMOKE, runs_in, start_cli, wait_for
 from fault_workers import FaultyWorker, set_faults
 
 from jobs import schema
-from jobs import sweep as sweep_mod
 from jobs.errors import EXIT_RUNS_FAILED, cli_errors
-from jobs.tracking import TAG_ATTEMPTS, TAG_ERROR
+from jobs.run import sweep as sweep_mod
+from jobs.run.tracking import TAG_ATTEMPTS, TAG_ERROR
 
 pytestmark = pytest.mark.usefixtures("ray_local")
 

@@ -18,9 +18,9 @@ import ray
 from conftest import PYTHONPATH, SMOKE, assert_store_holds_grid
 from fault_workers import FaultyWorker, set_faults, starting_pids
 
-from jobs import executor
-from jobs import sweep as sweep_mod
 from jobs.errors import EXIT_INTERNAL, cli_errors
+from jobs.run import executor
+from jobs.run import sweep as sweep_mod
 
 START_DELAY_S = 2.0  # each actor takes this long to start: the kill lands while we wait
 DETECT_S = 5.0  # a dead raylet must be noticed within this

@@ -10,9 +10,10 @@ import sys
 import pytest
 from conftest import SMOKE, runs_in
 
-from jobs import schema, tracking
-from jobs import sweep as sweep_mod
+from jobs import schema
 from jobs.errors import EXIT_ABORTED, cli_errors
+from jobs.run import sweep as sweep_mod
+from jobs.run import tracking
 
 pytestmark = pytest.mark.usefixtures("ray_local")
 

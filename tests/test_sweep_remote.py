@@ -8,7 +8,7 @@ import pytest
 from conftest import SMOKE, run_cli, runs_in
 
 from jobs import schema
-from jobs import sweep as sweep_mod
+from jobs.run import sweep as sweep_mod
 
 DETERMINISTIC = (schema.M_FINAL, schema.M_TOTAL, schema.M_GOALS, schema.M_UPDATES_PER_STEP,
                  schema.M_OPTIMUM)

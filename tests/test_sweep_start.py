@@ -13,10 +13,12 @@ from conftest import SMOKE, assert_one_line_error, runs_in
 from fault_workers import FaultyWorker, set_faults
 
 import qlambda
-from jobs import bench_sweep, executor, schema
-from jobs import sweep as sweep_mod
+from jobs import schema
 from jobs.errors import EXIT_INTERNAL, SetupError, cli_errors
-from jobs.worker import learners_of
+from jobs.ops import bench_sweep
+from jobs.run import executor
+from jobs.run import sweep as sweep_mod
+from jobs.run.worker import learners_of
 
 COMPILE_ERROR = "numba 0.0 could not compile the pw kernel: Failed in nopython mode pipeline"
 

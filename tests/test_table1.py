@@ -1,7 +1,7 @@
 """jobs.table1 on sweeps recorded in a real SQLite MLflow store.
 
 The store is written here, with MlflowClient and the names of jobs.schema only (not with
-jobs.tracking), from real qlambda.run_one results on small mazes, so the table is checked
+jobs.run.tracking), from real qlambda.run_one results on small mazes, so the table is checked
 against numbers this file computes from the RunResults themselves. Two sweeps: a complete
 one, and a partial one holding a FAILED run, a run of another code version, one of another
 results version, a rerun duplicate and a grid point without any run.
@@ -28,8 +28,9 @@ from mlflow import MlflowClient
 from mlflow.entities import Metric, Param
 
 import qlambda
-from jobs import schema, table1
-from jobs.figure2 import Counts
+from jobs import schema
+from jobs.report import table1
+from jobs.report.figure2 import Counts
 
 REPO = Path(__file__).resolve().parent.parent
 CODE = "0.1.0+test"

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 from mlflow import MlflowClient
 
-from jobs import schema, table1
+from jobs import schema
+from jobs.report import table1
 
 
 @pytest.fixture(scope="module")

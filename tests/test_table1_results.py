@@ -1,10 +1,11 @@
-"""jobs.results without a store: which runs a table may average, how rows are told apart,
+"""jobs.report.results without a store: which runs a table may average, how rows are told apart,
 and which grid points it must report as missing."""
 
 from __future__ import annotations
 
-from jobs import results, schema
-from jobs.results import Point, Sweep
+from jobs import schema
+from jobs.report import results
+from jobs.report.results import Point, Sweep
 
 SWEEP = Sweep(tracking_uri="sqlite:///x", experiment_id="1", experiment_name="qlambda",
               run_id="parent", run_name="p", status="FINISHED", start_time=0,

@@ -8,7 +8,8 @@ import json
 from mlflow import MlflowClient
 from test_table1 import fake_counts, record_point, start_parent
 
-from jobs import schema, table1
+from jobs import schema
+from jobs.report import table1
 
 
 def test_report_over_http_is_logged_through_the_artifact_proxy(mlflow_server, tmp_path):

@@ -20,7 +20,8 @@ from pathlib import Path
 import pytest
 from mlflow import MlflowClient
 
-from jobs import schema, table1
+from jobs import schema
+from jobs.report import table1
 
 REPO = Path(__file__).resolve().parent.parent
 SMOKE_ROWS = ["Q-learning", "Fast Q(0.9)", "PW Q(0.9)"]  # conf/systems/smoke.yaml

@@ -25,10 +25,11 @@ from mlflow.entities import Metric, Param
 from test_table1 import fake_counts
 
 import qlambda
-from jobs import schema, table1
+from jobs import schema
 from jobs.provenance import code_version
-from jobs.sweep import load_sweep
-from jobs.tracking import TAG_WORKER
+from jobs.report import table1
+from jobs.run.sweep import load_sweep
+from jobs.run.tracking import TAG_WORKER
 
 OVERRIDES = ["experiment=smoke", "maze.count=5", "maze.size=8", "run.steps=3000",
              "run.monitor_every=500", "run.final_window=500"]

@@ -1,11 +1,11 @@
 """Table 1 as text: ours beside the paper's, as Markdown, CSV, LaTeX and plain columns.
 
 Our cells are mean ± sample std over the runs of a row (mazes × seeds), then the 95%
-bootstrap interval of the mean in brackets (mazes resampled, ``jobs.stats``); the CPU cells
+bootstrap interval of the mean in brackets (mazes resampled, ``jobs.report.stats``); the CPU cells
 count only runs timed by the sweep's code on its host. The ratios are paired by maze and
 seed: CPU/Q and PW/Fast CPU are geometric means of the per-maze ratios, Fast/PW total a
 ratio of the mean totals over the mazes both rows have, each with its bootstrap interval.
-The paper's cells keep their uncertainty marks (``jobs.paper``). The header says which sweep
+The paper's cells keep their uncertainty marks (``jobs.report.paper``). The header says which sweep
 the table comes from and, for a partial sweep, that it is partial and what was left out.
 """
 
@@ -17,8 +17,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from jobs import paper, schema
-from jobs.stats import Ratio, Row, Stat, geometric_ratio, ratio_of_means
+from jobs import schema
+from jobs.report import paper
+from jobs.report.stats import Ratio, Row, Stat, geometric_ratio, ratio_of_means
 
 DASH = "–"
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from jobs import schema
-from jobs.tracking import TAG_WORKER
+from jobs.run.tracking import TAG_WORKER
 
 TAG_HOST = "qlambda.host"  # the sweep's parent run: the host its driver ran on (jobs.sweep)
 REQUIRED_METRICS = (schema.M_FINAL, schema.M_TOTAL, schema.M_CPU)
@@ -217,7 +217,7 @@ def quiet_mlflow():
 
 
 def client_for(tracking_uri: str):
-    from mlflow import MlflowClient  # imported here: importing jobs.results stays cheap
+    from mlflow import MlflowClient  # imported here: importing jobs.report.results stays cheap
 
     check_reachable(tracking_uri)
     return MlflowClient(tracking_uri=tracking_uri)
@@ -274,8 +274,8 @@ def _sweep(tracking_uri, experiment, run) -> Sweep:
 
 def child_runs(client, sweep: Sweep) -> list:
     """Every live child run of the sweep's parent (all pages; on a SQLite store read with
-    a few queries: ``jobs.sqlstore.child_runs``)."""
-    from jobs import sqlstore
+    a few queries: ``jobs.run.sqlstore.child_runs``)."""
+    from jobs.run import sqlstore
 
     store = sqlstore.sql_store(client)
     if store is not None:
@@ -334,9 +334,9 @@ def to_point(run) -> Point:
 def with_curves(client, points: Iterable[Point], names: Sequence[str] = FIGURE_CURVES,
                 threads: int = 8) -> list[Point]:
     """The points with their step-metric curves (step = environment steps) read back. On a
-    SQLite store one query per curve for all runs (``jobs.sqlstore.curves``); elsewhere one
+    SQLite store one query per curve for all runs (``jobs.run.sqlstore.curves``); elsewhere one
     request per run and curve, several at a time (a tracking server answers in parallel)."""
-    from jobs.sqlstore import sql_store
+    from jobs.run.sqlstore import sql_store
 
     points = list(points)
     store = sql_store(client)
@@ -351,7 +351,7 @@ def with_curves(client, points: Iterable[Point], names: Sequence[str] = FIGURE_C
 
 
 def _bulk_curves(store, run_ids: list[str], names: Sequence[str]) -> list[dict]:
-    from jobs.sqlstore import curves
+    from jobs.run.sqlstore import curves
 
     histories = {name: curves(store, run_ids, name) for name in names}
     return [_as_curves({name: histories[name].get(run_id, []) for name in names})

@@ -11,7 +11,7 @@ PW's Q(λ)", and "results with PW's Q(λ) are very similar".
 How every claim is decided:
 
 - Runs are paired by maze and seed, a maze's seeds averaged: the maze is the unit
-  (``jobs.stats``), and a claim needs MIN_MAZES mazes with runs of every row it compares;
+  (``jobs.report.stats``), and a claim needs MIN_MAZES mazes with runs of every row it compares;
   with fewer it is INCONCLUSIVE and says so, never PASS.
 - Each comparison (a "part": one λ, one pair of rows) has a statistic and its 95% interval:
   CPU ratios are geometric means of per-maze ratios with a bootstrap interval (mazes
@@ -36,9 +36,10 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from jobs import schema, stats
-from jobs.paper import load_table
-from jobs.stats import (
+from jobs import schema
+from jobs.report import stats
+from jobs.report.paper import load_table
+from jobs.report.stats import (
     CONFIDENCE,
     Row,
     geometric_ratio,
@@ -50,7 +51,7 @@ from jobs.stats import (
     t_interval,
     t_pvalue,
 )
-from jobs.tables import format_quantity
+from jobs.report.tables import format_quantity
 
 PASS, FAIL, INCONCLUSIVE, NA = "PASS", "FAIL", "INCONCLUSIVE", "N/A"
 VERDICTS = (PASS, FAIL, INCONCLUSIVE, NA)

@@ -18,7 +18,7 @@ from types import ModuleType
 
 import platformdirs
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 NAME = "qlambda_baseline"
 
 

@@ -1,6 +1,6 @@
 """The only module that speaks MLflow: store and experiment, parent and child runs, batched
 metrics, the resume query, and reading runs back. On the default SQLite store a child run's
-two writes go through ``jobs.sqlstore`` (a transaction each, where the client takes seven
+two writes go through ``jobs.run.sqlstore`` (a transaction each, where the client takes seven
 sessions over three calls).
 
 Only the driver writes (actors return plain dicts), so the default SQLite store has one
@@ -26,8 +26,8 @@ import numpy as np
 
 from jobs import schema
 from jobs.errors import UserError
-from jobs.grid import RunSpec, TrackingOptions
-from jobs.spool import GONE, driver_id, driver_state
+from jobs.run.grid import RunSpec, TrackingOptions
+from jobs.run.spool import GONE, driver_id, driver_state
 
 T = TypeVar("T")
 BATCH = 1000  # MLflow's limit of metrics per log_batch call
@@ -116,7 +116,7 @@ def _create_sqlite_store(path: Path) -> None:
     the first link wins and the other's file is discarded."""
     from mlflow.tracking import MlflowClient
 
-    from jobs.sqlstore import sql_store
+    from jobs.run.sqlstore import sql_store
 
     _quiet_mlflow()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -159,7 +159,7 @@ class Tracker:
         self.write_seconds = 0.0  # time spent in MLflow writes (reported on the parent run)
         self.retry_timeout_s = opts.retry_timeout_s  # lowered on the way out of a failed sweep
         self._client = None
-        self._sql = None  # jobs.sqlstore.SqlWriter on a local SQLite store
+        self._sql = None  # jobs.run.sqlstore.SqlWriter on a local SQLite store
         self.parent_started_ms = 0  # start time of this sweep's parent run
         self.planned_ms = 0  # when the resume query ran
         _http_defaults(opts.timeout_s)
@@ -175,7 +175,7 @@ class Tracker:
                 _tune_sqlite()
             self._client = MlflowClient(tracking_uri=self.uri)
             if self.is_local_sqlite:
-                from jobs.sqlstore import SqlWriter
+                from jobs.run.sqlstore import SqlWriter
 
                 self._sql = SqlWriter.for_client(self._client)
         return self._client

@@ -16,9 +16,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import EngFormatter
 
-from jobs.claims import OPTIMUM_SHARE
-from jobs.figure2 import EPSILON, GAMMA, N_ACTIONS, Counts, fast_average, pw_plateau
-from jobs.stats import MeanCurve, Row
+from jobs.report.claims import OPTIMUM_SHARE
+from jobs.report.figure2 import EPSILON, GAMMA, N_ACTIONS, Counts, fast_average, pw_plateau
+from jobs.report.stats import MeanCurve, Row
 from qlambda.learners import REGISTRY
 
 # The systems the paper drew in Figure 4 (NOTES.md §3).
@@ -154,7 +154,7 @@ def figure_2_of_this_code() -> bytes:
     per version of the code that counts and draws it and then read back."""
     import matplotlib
 
-    from jobs import figure2
+    from jobs.report import figure2
 
     key = figure2.code_key(Path(__file__).read_bytes(), matplotlib.__version__)
     return figure2.cached(f"figure2-{key}.png", lambda: figure_2(figure2.worst_case()))

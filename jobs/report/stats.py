@@ -5,7 +5,7 @@ A record is anything with ``row`` (its Table 1 row), ``system`` (the paper's nam
 ``algorithm``, ``lam``, ``beta``, ``maze_index``, ``seed``,
 ``metrics`` (name -> float) and ``curves`` (name -> (steps, values)), and optionally
 ``timed_here`` (False: its CPU time was measured by another code version or on another host,
-so it is kept out of every CPU figure); ``jobs.results.Point`` is one. The mean and std are
+so it is kept out of every CPU figure); ``jobs.report.results.Point`` is one. The mean and std are
 over every included run of a system, i.e. over mazes and seeds; std is the sample std
 (ddof=1), as "mean ± std over the 20 mazes" in the paper.
 

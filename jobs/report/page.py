@@ -10,9 +10,9 @@ import html
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from jobs import paper, tables
-from jobs.claims import FAIL, FORMATS, INCONCLUSIVE, NA, PASS, Claim, interval_text, summary
-from jobs.stats import CONFIDENCE
+from jobs.report import paper, tables
+from jobs.report.claims import FAIL, FORMATS, INCONCLUSIVE, NA, PASS, Claim, interval_text, summary
+from jobs.report.stats import CONFIDENCE
 
 STYLE = """
 body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:2em auto;max-width:1250px;
@@ -77,7 +77,7 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[str]], text_cols=()) 
 
 
 def _figure(name: str, png: bytes) -> str:
-    from jobs.figures import CAPTIONS
+    from jobs.report.figures import CAPTIONS
 
     data = base64.b64encode(png).decode("ascii")
     caption = CAPTIONS.get(name, name)

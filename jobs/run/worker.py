@@ -23,7 +23,7 @@ import ray
 
 import jobs
 import qlambda
-from jobs.grid import RunSpec
+from jobs.run.grid import RunSpec
 from qlambda.compile import modules
 from qlambda.learners import OPTIONS
 

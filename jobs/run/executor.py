@@ -47,9 +47,9 @@ except ImportError:
     get_default_ray_temp_dir = None
 
 from jobs.errors import SetupError, UserError
-from jobs.grid import ClusterOptions, RunSpec
-from jobs.spool import Spool
-from jobs.tracking import FAILED, FINISHED, HEARTBEAT_S, KILLED, Tracker
+from jobs.run.grid import ClusterOptions, RunSpec
+from jobs.run.spool import Spool
+from jobs.run.tracking import FAILED, FINISHED, HEARTBEAT_S, KILLED, Tracker
 from qlambda import KernelCompileError
 
 WAIT_S = 0.25  # the loop's tick: how fast it notices a signal with nothing finishing

@@ -1,0 +1,1 @@
+"""The operations wing: the nightly reproduction and the benches."""

@@ -1,0 +1,1 @@
+"""The report wing: reads the store back into tables, claims and figures."""

@@ -1,0 +1,593 @@
+"""Table 1, Figures 4A/4B and 2 and the paper's claims, from a sweep recorded in MLflow.
+
+    python -m jobs.table1                          # the latest sweep of experiment "qlambda"
+    python -m jobs.table1 --parent-run RUN_ID --out reports/mine --strict
+    python -m jobs.table1 --tracking-uri http://127.0.0.1:5000 --experiment nightly
+
+Reads only the store (``jobs.report.results``), writes Markdown, CSV and LaTeX tables, PNG figures,
+the claims and one self-contained HTML report into ``--out`` (default: beside a local
+store, ``qlambda-runs/reports/<parent run id>``, as the sweep does), and logs them all as
+artifacts of the sweep's parent run under ``table1/`` (the table also through
+``MlflowClient.log_table``, so the UI shows it; each claim's verdict, statistic and 95%
+interval also as the parent's tags and metrics). The sweep calls ``report_for_sweep`` at
+its end. Exit status: 0, 1 if ``--strict`` and a claim FAILs, 2 on bad input (one line on
+stderr), 3 on an unexpected error (one line too; ``--debug`` shows the traceback).
+
+CPU times: only runs timed by the sweep's code version on its host count (``jobs.report.results``).
+With ``rerun_timings`` (the sweep's config key ``rerun_timings=true``, or ``--rerun-timings``)
+the report re-runs, here, every run in the table whose CPU time another code version or host
+measured, checks that it learns the same (its final and total performance, bit for bit),
+and uses the new CPU time; the re-timings are logged as ``table1/retimed.json`` and read
+back by later reports of the sweep, so a run is re-timed once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import socket
+import sys
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import yaml
+
+import qlambda
+from jobs import schema
+from jobs.provenance import code_version, package_version
+from jobs.report.results import ReportError
+from jobs.run.grid import parse_sweep
+
+ARTIFACT_DIR = "table1"  # the report's folder among the parent run's artifacts
+MLFLOW_TABLE = f"{ARTIFACT_DIR}/table1.json"  # the table logged with log_table
+RETIMED = "retimed.json"  # under ARTIFACT_DIR: the CPU times re-measured by rerun_timings
+CONFIG_ARTIFACT = "config.yaml"  # the sweep's resolved config, on its parent run
+TAG_CLAIM = "qlambda.claim."  # + number: "PASS 1.21 [1.15, 1.30]" on the parent run
+EXIT_OK, EXIT_CLAIM_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+@dataclass
+class Report:
+    """What one report built: where its files are, what it found and whether it was logged.
+
+    ``os.fspath(report)`` is the HTML report's path.
+    """
+
+    out_dir: Path
+    html: Path
+    files: dict[str, Path]
+    sweep: object  # jobs.report.results.Sweep
+    selection: object  # jobs.report.results.Selection
+    rows: list
+    claims: list
+    lines: list  # the table's lines (jobs.report.tables.table_lines of rows), built once
+    logged: bool = False
+    retimed: dict = field(default_factory=dict)  # run id -> its re-measured CPU time
+    retime_notes: list = field(default_factory=list)  # what rerun_timings did or could not
+
+    def __fspath__(self) -> str:
+        return str(self.html)
+
+    @property
+    def failed_claims(self) -> list:
+        return [c for c in self.claims if c.failed]
+
+    @property
+    def partial(self) -> bool:
+        return self.selection.partial
+
+
+# --- the words around the table ---------------------------------------------------------
+
+
+def describe_sweep(sweep) -> str:
+    return (f"Sweep {sweep.run_id} ({sweep.run_name}), preset {sweep.preset}, experiment "
+            f"{sweep.experiment_name!r}, sweep id {sweep.sweep_id}, code version "
+            f"{sweep.code_version}, results version {sweep.results_version}.")
+
+
+def status_line(selection) -> str:
+    """Whether the table covers the whole sweep: PARTIAL SWEEP and what is left out, or not."""
+    n = len(selection.included)
+    # grid points seen: in the table, left out, or without any run (a left-out run whose
+    # point has another run in the table is no extra point); a sweep that said how many
+    # points it has may have more
+    seen = n + len(selection.gaps) + len(selection.missing)
+    planned = max(seen, selection.expected or 0)
+    superseded = len(selection.excluded) - len(selection.gaps)
+    extra = (f" {superseded} further run{'s' if superseded > 1 else ''} of grid points "
+             f"already in the table (earlier attempts, reruns) {'are' if superseded > 1 else 'is'}"
+             " listed below." if superseded else "")
+    if not selection.partial:
+        return f"Complete sweep: all {planned} grid points FINISHED and are in the table.{extra}"
+    parts = [f"{k} {why}" for why, k in sorted(selection.reasons().items())]
+    if selection.missing:
+        parts.append(f"{len(selection.missing)} without any run")
+    if planned > seen:
+        parts.append(f"{planned - seen} planned but never recorded")
+    return (f"PARTIAL SWEEP: {n} of {planned} grid points are in the table; left out: "
+            f"{'; '.join(parts)} (listed below the table).{extra}")
+
+
+def versions_line(sweep, selection) -> str | None:
+    """Say so when the table holds runs of code versions other than the sweep's own."""
+    others = {v: n for v, n in selection.code_versions().items() if v != sweep.code_version}
+    if not others:
+        return None
+    reused = len(selection.reused)
+    versions = ", ".join(f"{v} ({n} runs)" for v, n in sorted(others.items(), key=str))
+    return (f"Code versions: {sum(others.values())} of the {len(selection.included)} runs in "
+            f"the table come from other code versions than the sweep's {sweep.code_version}: "
+            f"{versions}; {reused} of them reused by the sweep from earlier sweeps. All have "
+            f"the sweep's results version {sweep.results_version}.")
+
+
+def timing_line(selection) -> str:
+    """Which code version and host the CPU figures come from, and what they leave out."""
+    code, host = selection.timing_reference
+    out = (f"CPU times: runs timed by code version {code} on host {host or 'unknown'}; the CPU "
+           "columns, CPU ratios and claims 1-4 use only these.")
+    if selection.timed_elsewhere:
+        reasons = sorted({e.reason.split(" (")[0].split(";")[0] for e in
+                          selection.timed_elsewhere})
+        out += (f" {len(selection.timed_elsewhere)} run(s) in the table were timed otherwise "
+                f"({'; '.join(reasons)}) and are left out of them (listed below; "
+                "rerun_timings=true re-times them).")
+    return out
+
+
+def notes_for(sweep, selection) -> list[str]:
+    """The table's header: which sweep, complete or PARTIAL, any mix of code versions, and
+    where the CPU times come from."""
+    versions = versions_line(sweep, selection)
+    return ([describe_sweep(sweep), status_line(selection)] + ([versions] if versions else [])
+            + [timing_line(selection)])
+
+
+def left_out_lines(selection) -> list[str]:
+    lines = [f"- {e.point.describe} (run {e.point.run_id}): {e.reason}"
+             + (" (its grid point is in the table through another run)" if e.superseded else "")
+             for e in selection.excluded]
+    lines += [f"- {m}: no run recorded" for m in selection.missing]
+    return lines
+
+
+def timing_lines(selection) -> list[str]:
+    return [f"- {e.point.describe} (run {e.point.run_id}): CPU time {e.reason}"
+            for e in selection.timed_elsewhere]
+
+
+def _compact(values: Sequence[str]) -> str:
+    """'0–19 (20)' for a run of integers, else the values."""
+    try:
+        numbers = sorted({int(float(v)) for v in values})
+    except (TypeError, ValueError):
+        return ", ".join(sorted({str(v) for v in values}))
+    if len(numbers) > 3 and numbers == list(range(numbers[0], numbers[-1] + 1)):
+        return f"{numbers[0]}–{numbers[-1]} ({len(numbers)})"
+    return ", ".join(str(n) for n in numbers)
+
+
+def grid_summary(selection, rows) -> list[tuple[str, str]]:
+    points = list(selection.included) + [e.point for e in selection.excluded]
+    grid = [("rows", "; ".join(r.system for r in rows))]
+    for name in ("maze_index", "seed") + tuple(p for p in schema.POINT_PARAMS
+                                               if p not in ("maze_index", "seed")):
+        values = [p.params[name] for p in points if name in p.params]
+        if values:
+            grid.append((name, _compact(values) if name in ("maze_index", "seed")
+                         else ", ".join(sorted(set(values)))))
+    return grid
+
+
+def provenance(sweep) -> list[tuple[str, str]]:
+    started = datetime.fromtimestamp(sweep.start_time / 1000, UTC).isoformat(timespec="seconds")
+    return [
+        ("tracking URI", sweep.tracking_uri),
+        ("experiment", f"{sweep.experiment_name} (id {sweep.experiment_id})"),
+        ("parent run", f"{sweep.run_id} ({sweep.run_name}), {sweep.status}, started {started}"),
+        ("preset", sweep.preset), ("sweep id", sweep.sweep_id),
+        ("code version", str(sweep.code_version)),
+        ("results version", str(sweep.results_version)),
+        ("git commit", str(sweep.git_commit)),
+        ("report generated", datetime.now(UTC).isoformat(timespec="seconds")),
+        ("report made by", "python -m jobs.table1 " + " ".join(sys.argv[1:])
+         if sys.argv and sys.argv[0].endswith("table1.py") else "jobs.table1.report_for_sweep"),
+        ("versions", ", ".join(f"{p} {package_version(p)}" for p in
+                               ("qlambda", "mlflow", "numpy", "matplotlib"))
+         + f", Python {platform.python_version()}"),
+    ]
+
+
+# --- building -------------------------------------------------------------------------
+
+
+def draw_figures(rows, points, counts=None) -> dict[str, bytes]:
+    """The report's PNGs; Figure 2 from ``counts``, or (none given) this code's own."""
+    from jobs.report import figures, stats
+
+    return {
+        "fig4a": figures.figure_4a(rows, stats.curves_by_system(points, schema.C_REWARD)),
+        "fig4b": figures.figure_4b(rows, stats.curves_by_system(points, schema.C_CPU)),
+        "fig2": figures.figure_2(counts) if counts else figures.figure_2_of_this_code(),
+        "cpu_by_lambda": figures.cpu_by_lambda(rows),
+        "perf_by_lambda": figures.perf_by_lambda(rows),
+    }
+
+
+def claims_markdown(claims) -> str:
+    out = ["# The paper's claims, checked", ""]
+    for c in claims:
+        out += [f"{c.number}. **{c.verdict}**: {c.statement}", f"   - test: {c.test}",
+                f"   - statistic (the deciding comparison, 95% interval): {c.headline}",
+                f"   - evidence: {c.evidence}", f"   - figures: {', '.join(c.figures)}", ""]
+    return "\n".join(out)
+
+
+def readme_markdown(sweep, notes, lines, verdicts) -> str:
+    """Table 1 beside the paper's and the claims' verdicts, with the commands that made them:
+    the section the README shows."""
+    from jobs.report import tables
+
+    preset = "" if sweep.preset in ("table1", "?") else f" experiment={sweep.preset}"
+    verdict_lines = [f"{c.number}. **{c.verdict}** {c.statement} {c.headline} (test: "
+                     f"{c.test}. {c.evidence})" for c in verdicts]
+    return "\n".join([
+        "## Table 1, reproduced", "",
+        f"Made by `python -m jobs.sweep{preset}` and `python -m jobs.table1 --parent-run "
+        f"{sweep.run_id}`.", "",
+        tables.markdown(lines, notes).rstrip(), "", "The paper's claims, checked:", "",
+        *verdict_lines, ""])
+
+
+def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
+          retime_notes=()) -> Report:
+    """Write every file of the report into ``out_dir`` (created if absent)."""
+    from jobs.report import claims as claims_mod
+    from jobs.report import page as report
+    from jobs.report import stats, tables
+
+    rows = stats.table_rows(selection.included)
+    lines = tables.table_lines(rows)
+    verdicts = claims_mod.check_claims(rows)
+    notes = notes_for(sweep, selection) + list(retime_notes)
+    images = draw_figures(rows, selection.included, counts)
+    left_out = left_out_lines(selection)
+    timed_elsewhere = timing_lines(selection)
+    texts = {
+        "table1.md": "# Table 1\n\n" + tables.markdown(lines, notes)
+        + ("\n## Left out of the table\n\n" + "\n".join(left_out) + "\n" if left_out else "")
+        + ("\n## CPU times left out (timed by another code version or host)\n\n"
+           + "\n".join(timed_elsewhere) + "\n" if timed_elsewhere else ""),
+        "table1.csv": tables.to_csv(lines, notes),
+        "table1.tex": tables.latex(lines, " ".join(notes)),
+        "claims.md": claims_markdown(verdicts),
+        "readme.md": readme_markdown(sweep, notes, lines, verdicts),
+        "claims.json": json.dumps(_json_safe({
+            "parent_run_id": sweep.run_id, "partial": selection.partial,
+            "status": notes[1], "summary": claims_mod.summary(verdicts),
+            "confidence": stats.CONFIDENCE,
+            "claims": [claims_mod.as_record(c) for c in verdicts],
+            "table": tables.records(lines),
+            "timing": {"code_version": selection.timing_reference[0],
+                       "host": selection.timing_reference[1],
+                       "left_out": timed_elsewhere, "retimed": sorted(retimed or {})},
+            "left_out": left_out}), indent=2, ensure_ascii=False) + "\n",
+    }
+    if retimed:
+        texts[RETIMED] = json.dumps(retimed, indent=2, sort_keys=True) + "\n"
+    page = report.ReportPage(
+        title=f"Table 1 reproduction: {sweep.preset} sweep {sweep.run_id[:8]}",
+        subtitle=notes[0], status=" ".join(notes[1:-1 - len(retime_notes)]),
+        partial=selection.partial, lines=lines, claims=verdicts, figures=images,
+        excluded=[(e.point.run_id, e.point.describe, e.point.status, e.reason)
+                  for e in selection.excluded],
+        missing=selection.missing, grid=grid_summary(selection, rows),
+        provenance=provenance(sweep), parent_params=sweep.params, parent_tags=sweep.tags,
+        timing=[(e.point.run_id, e.point.describe, e.reason) for e in selection.timed_elsewhere],
+        timing_note=" ".join(notes[-1 - len(retime_notes):]))
+    texts["report.html"] = report.render(page)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {}
+    for name, text in texts.items():
+        files[name] = out_dir / name
+        files[name].write_text(text, encoding="utf-8")
+    for name, png in images.items():
+        files[f"{name}.png"] = out_dir / f"{name}.png"
+        files[f"{name}.png"].write_bytes(png)
+    return Report(out_dir, files["report.html"], files, sweep, selection, rows, verdicts, lines,
+                  retimed=dict(retimed or {}), retime_notes=list(retime_notes))
+
+
+def _json_safe(value):
+    """NaN and infinities as None (JSON has neither)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+# --- re-timing the runs another code version or host timed -------------------------------
+
+
+def _download_json_or_yaml(client, run_id: str, path: str):
+    """An artifact of the parent run, parsed (None if it is not there or not readable)."""
+    from jobs.report.results import quiet_mlflow
+
+    folder = os.path.dirname(path)
+    try:
+        if path not in {f.path for f in client.list_artifacts(run_id, folder or None)}:
+            return None
+        with tempfile.TemporaryDirectory() as tmp, quiet_mlflow():
+            local = client.download_artifacts(run_id, path, tmp)
+            with open(local, encoding="utf-8") as f:
+                return json.load(f) if path.endswith(".json") else yaml.safe_load(f)
+    except Exception:  # noqa: BLE001 - absent or unreadable: as if not there
+        return None
+
+
+def wants_retiming(config) -> bool:
+    return isinstance(config, dict) and config.get("rerun_timings") is True
+
+
+def retime(sweep, selection, config) -> tuple[dict, list[str]]:
+    """Re-run, in this process, every run of ``selection.timed_elsewhere`` (their specs from
+    the sweep's recorded ``config``); a re-run must learn exactly what the run recorded
+    (final and total performance), and only then is its CPU time kept. Returns the
+    re-timings (run id -> cpu_time_s, cpu_curve, block_ends, host, code_version) and notes on
+    what could not be re-timed. Needs this process to be the sweep's code version on the
+    host that timed its runs."""
+    if not selection.timed_elsewhere:
+        return {}, []
+    code, host = selection.timing_reference
+    here = (code_version(), socket.gethostname())
+    if here != (code, host):
+        return {}, [f"rerun_timings: nothing re-timed: this process is code version {here[0]} "
+                    f"on host {here[1]}, the sweep's timings are code version {code} on host "
+                    f"{host}."]
+    try:
+        specs = {spec.key: spec for spec in parse_sweep(config).specs}
+    except Exception as exc:  # noqa: BLE001 - an old or foreign config: say so, do not guess
+        return {}, [f"rerun_timings: nothing re-timed: the sweep's {CONFIG_ARTIFACT} cannot be "
+                    f"read as a sweep ({type(exc).__name__}: {exc})."]
+    retimed, failed = {}, []
+    mazes: dict = {}
+    for entry in selection.timed_elsewhere:
+        point = entry.point
+        spec = specs.get(point.run_key)
+        if spec is None:
+            failed.append(f"{point.describe}: its run key is not in the sweep's grid")
+            continue
+        key = tuple(sorted(spec.maze_kwargs().items()))
+        maze = mazes.get(key) or mazes.setdefault(key, qlambda.generate_maze(
+            **spec.maze_kwargs()))
+        result = qlambda.run_one(maze, **spec.run_kwargs())
+        recorded = (point.metrics.get(schema.M_FINAL), point.metrics.get(schema.M_TOTAL))
+        if (result.final_performance, result.total_performance) != recorded:
+            failed.append(f"{point.describe}: the re-run learns differently (total "
+                          f"{result.total_performance:.6g}, recorded {recorded[1]:.6g})")
+            continue
+        retimed[point.run_id] = {
+            "cpu_time_s": result.cpu_time_s, "cpu_curve": result.cpu_curve.tolist(),
+            "block_ends": result.block_ends.tolist(), "host": host, "code_version": code,
+            "describe": point.describe,
+            "timed_at": datetime.now(UTC).isoformat(timespec="seconds")}
+    notes = [f"rerun_timings: {len(retimed)} run(s) re-timed here (code version {code}, host "
+             f"{host}, one run at a time in the report's process)."]
+    if failed:
+        notes.append(f"rerun_timings: {len(failed)} not re-timed: " + "; ".join(failed[:5])
+                     + (f"; and {len(failed) - 5} more" if len(failed) > 5 else ""))
+    return retimed, notes
+
+
+# --- logging to the parent run ----------------------------------------------------------
+
+
+def _mlflow_table(lines) -> dict[str, list]:
+    from jobs.report import tables
+
+    records = tables.records(lines)
+    return {col: [None if r[col] == "" else r[col] for r in records]
+            for col in tables.CSV_COLUMNS}
+
+
+def log_to_parent(report: Report) -> None:
+    """Every file as an artifact under table1/, the table as an MLflow table, the verdicts
+    as a tag, and each claim as a tag (verdict, statistic, interval) and metrics
+    (``claim_<n>_statistic``, ``_low``, ``_high``). Rebuilding a report replaces the earlier
+    one instead of appending to it."""
+    from mlflow import MlflowClient
+    from mlflow.entities import Metric, RunTag
+
+    from jobs.report import claims as claims_mod
+    from jobs.report.results import quiet_mlflow
+
+    client = MlflowClient(tracking_uri=report.sweep.tracking_uri)
+    run_id = report.sweep.run_id
+    with quiet_mlflow():
+        _log_files(client, run_id, report)
+    tags = [RunTag(schema.TAG_CLAIMS, claims_mod.summary(report.claims))]
+    tags += [RunTag(f"{TAG_CLAIM}{c.number}", f"{c.verdict} {c.headline}") for c in report.claims]
+    now = int(datetime.now(UTC).timestamp() * 1000)
+    metrics = [Metric(f"claim_{c.number}_{name}", value, now, 0) for c in report.claims
+               for name, value in (("statistic", c.statistic), ("low", c.low), ("high", c.high))
+               if math.isfinite(value)]
+    client.log_batch(run_id, metrics=metrics, tags=tags)
+    report.logged = True
+
+
+def _log_files(client, run_id: str, report: Report) -> None:
+    import pandas as pd
+
+    for path in report.files.values():  # only ours: --out may name a folder holding more
+        client.log_artifact(run_id, str(path), ARTIFACT_DIR)
+    data = _mlflow_table(report.lines)
+    existing = {f.path for f in client.list_artifacts(run_id, ARTIFACT_DIR)}
+    if MLFLOW_TABLE in existing:  # log_table would append to it: overwrite in its format
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / Path(MLFLOW_TABLE).name
+            pd.DataFrame(data).to_json(path, orient="split", index=False, date_format="iso")
+            client.log_artifact(run_id, str(path), ARTIFACT_DIR)
+    else:
+        client.log_table(run_id, data=data, artifact_file=MLFLOW_TABLE)
+
+
+# --- entry points -----------------------------------------------------------------------
+
+
+def default_out_dir(tracking_uri: str, parent_run_id: str) -> Path:
+    """Beside a local SQLite store, where the sweep puts its reports (<store dir>/reports/
+    <parent run id>); for any other store, reports/<parent run id> in the cwd."""
+    if tracking_uri.startswith("sqlite:///"):
+        database = Path(tracking_uri[len("sqlite:///"):])
+        if database.parent.is_dir() and os.access(database.parent, os.W_OK):
+            return database.parent / "reports" / parent_run_id
+    return Path("reports") / parent_run_id
+
+
+def report_for_sweep(tracking_uri: str, experiment_name: str | None, parent_run_id: str | None,
+                     *, out_dir: str | os.PathLike | None = None, log: bool = True,
+                     accept_code_versions: bool = False, counts=None, echo=True,
+                     rerun_timings: bool | None = None) -> Report:
+    """Build the report of one sweep and log it to the sweep's parent run.
+
+    ``parent_run_id`` None: the latest sweep of ``experiment_name``. ``echo``: print the
+    table, the claims and where the files went to stdout (True), to a given stream, or not
+    at all (False), so the end of a sweep shows the table. ``counts``: Figure 2's
+    data (default: counted from the real learners, once per version of the code).
+    ``rerun_timings``: re-time the runs another code version or host timed (see the module
+    docstring); None: as the sweep's config says. Re-timings logged earlier are always
+    used. Raises ReportError (one-line message) on bad input: no such store, experiment or
+    run, or an empty sweep.
+    """
+    from jobs.report import results
+
+    sweep, selection = results.load(tracking_uri, experiment_name, parent_run_id,
+                                    accept_code_versions=accept_code_versions)
+    client = results.client_for(tracking_uri)
+    retimed = _download_json_or_yaml(client, sweep.run_id, f"{ARTIFACT_DIR}/{RETIMED}") or {}
+    retimed = {k: v for k, v in retimed.items() if isinstance(v, dict) and "cpu_time_s" in v}
+    selection = results.apply_retimings(selection, retimed, sweep)
+    notes = []
+    if rerun_timings is None and selection.timed_elsewhere:
+        rerun_timings = wants_retiming(_download_json_or_yaml(client, sweep.run_id,
+                                                              CONFIG_ARTIFACT))
+    if rerun_timings and selection.timed_elsewhere:
+        config = _download_json_or_yaml(client, sweep.run_id, CONFIG_ARTIFACT)
+        if config is None:
+            notes.append(f"rerun_timings: nothing re-timed: the sweep recorded no "
+                         f"{CONFIG_ARTIFACT} to take its runs' settings from.")
+        else:
+            fresh, notes = retime(sweep, selection, config)
+            retimed |= fresh
+            selection = results.apply_retimings(selection, retimed, sweep)
+    out = Path(out_dir) if out_dir is not None else default_out_dir(tracking_uri, sweep.run_id)
+    report = build(sweep, selection, out, counts=counts, retimed=retimed, retime_notes=notes)
+    if log:
+        log_to_parent(report)
+    if echo:
+        print(summary_text(report), file=sys.stdout if echo is True else echo, flush=True)
+    return report
+
+
+def summary_text(report: Report) -> str:
+    """What the terminal shows: the table, the status, the claims and where things went."""
+    from jobs.report import tables
+
+    out = notes_for(report.sweep, report.selection) + [
+        "", tables.plain(report.lines), ""]
+    out += [f"  claim {c.number}: {c.verdict:12}  {c.statement}  {c.headline}  [{c.evidence}]"
+            for c in report.claims]
+    out += ["", f"report: {report.html}"]
+    if report.logged:
+        out.append(f"logged to parent run {report.sweep.run_id} under artifacts {ARTIFACT_DIR}/")
+    return "\n".join(out)
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    from jobs.report.results import default_tracking_uri
+
+    parser = argparse.ArgumentParser(
+        prog="python -m jobs.table1",
+        description="Table 1, Figures 4A/4B/2 and the paper's claims from a sweep in MLflow.")
+    parser.add_argument("--parent-run", metavar="RUN_ID",
+                        help="the sweep's parent run (default: the latest sweep)")
+    parser.add_argument("--experiment", metavar="NAME",
+                        help=f"MLflow experiment (default: {schema.DEFAULT_EXPERIMENT}, or the "
+                             "parent run's)")
+    parser.add_argument("--tracking-uri", metavar="URI", default=None,
+                        help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else "
+                             f"{default_tracking_uri()})")
+    parser.add_argument("--out", metavar="DIR",
+                        help="where to write the files (default: <store dir>/reports/<parent "
+                             "run id> beside a local SQLite store, else reports/<parent run id>)")
+    parser.add_argument("--strict", action="store_true",
+                        help="exit 1 if a claim FAILs (INCONCLUSIVE and N/A are not failures)")
+    parser.add_argument("--accept-code-versions", action="store_true",
+                        help="average in runs from another code version when their results "
+                             "version matches (they are still listed)")
+    parser.add_argument("--rerun-timings", action="store_true", default=None,
+                        help="re-time here the runs in the table that another code version or "
+                             "host timed (default: as the sweep's rerun_timings says)")
+    parser.add_argument("--no-log", action="store_true",
+                        help="write the files only; do not log them to the parent run")
+    parser.add_argument("--debug", action="store_true",
+                        help="show tracebacks instead of one-line errors (or QLAMBDA_DEBUG=1)")
+    return parser.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from jobs.errors import EXIT_INTERNAL, debug_requested, one_line
+
+    args = parse_args(argv)
+    from jobs.report.results import default_tracking_uri
+
+    tracking_uri = args.tracking_uri or default_tracking_uri()
+    experiment = args.experiment or (None if args.parent_run else schema.DEFAULT_EXPERIMENT)
+    debug = args.debug or debug_requested([])
+    try:
+        report = report_for_sweep(tracking_uri, experiment, args.parent_run, out_dir=args.out,
+                                  log=not args.no_log, echo=True,
+                                  accept_code_versions=args.accept_code_versions,
+                                  rerun_timings=args.rerun_timings)
+    except ReportError as err:
+        print(f"table1: error: {one_line(err)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as err:  # noqa: BLE001 - the command line's boundary: one line each
+        if debug:
+            raise
+        from mlflow.exceptions import MlflowException
+
+        store = isinstance(err, (MlflowException, OSError))  # the store refused or broke
+        what = "error" if store else "internal error"
+        print(f"table1: {what}: {type(err).__name__}: {one_line(err)} "
+              "(--debug shows the traceback)", file=sys.stderr)
+        return EXIT_BAD_INPUT if store else EXIT_INTERNAL
+    if args.strict and report.failed_claims:
+        numbers = ", ".join(str(c.number) for c in report.failed_claims)
+        print(f"table1: --strict: claim(s) {numbers} FAILED", file=sys.stderr)
+        return EXIT_CLAIM_FAILED
+    return EXIT_OK
+
+
+def exit_fast(code: int) -> None:
+    """Exit without the interpreter's last garbage collection, which walks every object a
+    1,000-run report made (~1 s); the OS frees them at once. Only that walk is skipped:
+    atexit handlers (MLflow's, logging's) still run, and the report's files are closed."""
+    import gc
+
+    gc.freeze()
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    exit_fast(main())
