@@ -9,7 +9,7 @@ over random MDPs; and the step API refuses a missing or bad a_next with nothing 
 import numba
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import qlambda
@@ -219,6 +219,9 @@ def test_every_new_learner_equals_its_dense_reference_on_any_random_mdp(
         if name == "true_online_sarsa":
             options.update(beta=0.0, trace="accumulating")
         reference = dense(name, n_states, n_actions, stream, **options)
+        # accumulating traces with alpha times the summed trace above 1 diverge (lambda = gamma
+        # = 1 in one state, say): the textbook learner itself overflows, nothing to compare
+        assume(np.isfinite(reference).all())
         err = relative_error(lazy(name, n_states, n_actions, stream, **options), reference)
         assert err <= TOLERANCE, f"{name} differs from its dense reference by {err:.2e}"
     # Watkins on experience its own policy drew (the cuts where the policy explored)
@@ -226,6 +229,7 @@ def test_every_new_learner_equals_its_dense_reference_on_any_random_mdp(
     experience = record(state, np.zeros((0, n_actions), np.int64), 0, -1, n_states,
                         p_terminal, epsilon, 3000, seed, rng.make_rng(seed))
     reference = state[0].reshape(n_states, n_actions)
+    assume(np.isfinite(reference).all())
     err = relative_error(lazy("watkins", n_states, n_actions, experience, **params), reference)
     assert err <= TOLERANCE, f"Watkins on epsilon-greedy experience differs by {err:.2e}"
 

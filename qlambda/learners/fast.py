@@ -6,12 +6,10 @@ the paper keeps Q(s, a), alpha_k(s, a), a scaled trace l'(s, a) (true trace l = 
 delta(s, a), the Delta it was last brought up to; and its trial, the paper's visited(s, a) of
 the multi-trial section.
 
-Stored here in place of Q(s, a) and delta(s, a): the anchor B = Q - alpha_k l' delta and the
-slope A = alpha_k l'. A Local Update leaves both as they are (LU line 1 adds A (Delta -
-delta) to Q, LU line 2 sets delta to Delta), so the current Q(s, a) is B + A Delta: a Local
-Update is that one multiply-add and stores nothing. B and A change only where alpha_k or l'
-does: at GU lines 7-8, for (s_t, a_t) with its new value, and where traces are rescaled or
-end (join_epoch, replace_traces), with each value kept.
+Stored in place of Q(s, a) and delta(s, a): the anchor B = Q - alpha_k l' delta and the slope
+A = alpha_k l' (learners/fast_common.py, which also holds the skeleton of prepare, Global
+Update and settle that this module and fast_sweep.py share; this module supplies the
+epochs). The paper's lines in the paper's order are learners/fast_reference.py.
 
 The rescale is lazy, as the paper makes the trial reset lazy. Time is cut into epochs: one
 ends at every rescale (phi_t < rescale_threshold) and at every trial end. Each state carries
@@ -47,55 +45,75 @@ Layout and order, chosen for speed (README, Speed); none changes a result beyond
   I, as int32 (counting to 2**31 - 1), and the epoch is a state's (all its actions join an
   epoch together, join_epoch), so a state's four actions fill one 64-byte line of F and a
   quarter of one of I: memory counts, as the mazes' arrays do not fit a core's cache;
-- s_{t+1}'s values after line 5 are written as P + R V(s_{t+1}) (carry_four): one
-  multiply-add between V(s_{t+1}) and the next action selection, which reads them;
+- s_{t+1}'s values after line 5 are written as P + R V(s_{t+1}) (fast_common.carry_values):
+  one multiply-add between V(s_{t+1}) and the next action selection, which reads them;
 - multiply-adds rounded once (fma), so a Local Update is one instruction;
 - indices are unsigned, and the hot path branches on data only in join_epoch, taken on a
   state's first update in an epoch; the epoch's (c, g) apply without one (g is 0 for a state
   of an ended trial, 1 and c 0 for one of this epoch).
 """
 
+import sys
+
 import numpy as np
-from numba.core import types
-from numba.extending import intrinsic
 
 from ..jit import compiled, inlined
-from .common import C_ACTIONS, C_UPDATES, learning_rate
+from .common import C_ACTIONS, C_UPDATES
+from .fast_common import (
+    C_OWN,
+    C_SYNCED,
+    F_ANCHOR,
+    F_SLOPE,
+    F_WIDTH,
+    G_FLOOR,
+    G_OWN,
+    G_PHI,
+    U,
+    at,
+    end_slope,
+    fma,
+    new_globals,
+    new_ints,
+    rate_ratio,
+    skeleton,
+    values_into,
+)
 
 EPOCH_RING = 1 << 16  # slots; a state's epoch is settled before its slot is reused
 MAX_LIVE_EPOCHS = 128  # more, and every state is settled: closing an epoch stays O(128) (the
 # default keeps ~4 live; trace_floor = 0 ~log(1e-280) / log(rescale_threshold), 47 at 1e-6)
-RATE_TABLE = 1 << 15  # alpha_k for k < RATE_TABLE is looked up: k**beta costs more than a step
-# (a 5M-step maze run visits the SAPs of its path once a trial, up to ~16,000 times)
 DEFAULT_RESCALE_THRESHOLD = 1e-6
 NEGLIGIBLE_FACTOR = 1e-280  # an epoch's traces scaled below it are dropped, trace_floor or not
-U = np.uint64  # an unsigned index needs no negative-index wraparound code
-# F and I are one row each: F holds a SAP's B and A side by side (see at; l' is A / alpha_k),
-# I each SAP's occurrence count k, then from C[C_EPOCHS] on each state's epoch (epoch_at)
-F_WIDTH, F_ANCHOR, F_SLOPE = 2, 0, 1
-G_GAMMA, G_GAMMA_LAMBDA, G_PHI, G_THRESHOLD, G_FLOOR, G_ALPHA0, G_BETA, G_DELTA = range(8)
-G_RING = 8  # epoch e: c_e at G[G_RING + 2 (e % EPOCH_RING)], g_e next to it
-G_RATES = G_RING + 2 * EPOCH_RING
-G_RATIOS = G_RATES + RATE_TABLE  # alpha_k / alpha_{k-1}, for GU line 8
-C_REPLACING, C_EPOCH, C_SYNCED, C_LIVE, C_EPOCHS = range(2, 7)  # C_LIVE: the oldest epoch with
-# g > 0; C_EPOCHS: where the states' epochs start in I
+
+# The state (fast_common.py's layout, and):
+#   F  one row: each SAP's B and A (fast_common.at); l' is not stored (it is A / alpha_k)
+#   I  int32, one row: I[0, node] each SAP's k (of alpha_k); from C[C_EPOCHS] on, each
+#      state's epoch (epoch_at)
+#   H  unused
+#   G  after fast_common's: Delta, then the ring: epoch e's c_e at ring_at(e), g_e after it
+#   C  after fast_common's: the current epoch, the oldest epoch with g > 0, where the states'
+#      epochs start in I
+G_DELTA = G_OWN  # Delta since the current epoch began
+G_RING = G_OWN + 1
+G_END = G_RING + 2 * EPOCH_RING  # lazy_td.py's own floats start here
+C_EPOCH, C_LIVE, C_EPOCHS = range(C_OWN, C_OWN + 3)
+C_END = C_OWN + 3  # lazy_td.py's own ints start here
 
 
 def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, replacing,
               rescale_threshold, trace_floor, **_):
-    """The six state arrays (learners/common.py): F and I are a single row (see at); H is
-    unused."""
+    """The six state arrays (see above)."""
     if trace_floor is None:  # the default: a trace survives about two rescales
         trace_floor = rescale_threshold**2
     n_saps = n_states * n_actions
     gamma_lambda = gamma * lam
     negligible = max(trace_floor * rescale_threshold * gamma_lambda * (1.0 - gamma_lambda),
                      NEGLIGIBLE_FACTOR)
-    G = np.zeros(G_RATIOS + RATE_TABLE)
-    G[:G_RING] = (gamma, gamma_lambda, 1.0, rescale_threshold, negligible, alpha0, beta, 0.0)
+    G = new_globals(gamma=gamma, lam=lam, alpha0=alpha0, beta=beta,
+                    rescale_threshold=rescale_threshold, floor=negligible, own=G_END - G_OWN)
     G[G_RING + 1] = 1.0  # epoch 0: c = 0, g = 1
-    fill_rates(G, alpha0, beta)
-    C = np.array([n_actions, 0, int(replacing), 0, -1, 0, n_saps], dtype=np.int64)
+    C = new_ints(n_actions, replacing, 0, 0, n_saps)
+    assert C.shape[0] == C_END
     return (np.zeros(n_saps), zeros_on_lines(F_WIDTH * n_saps),
             np.zeros((1, n_saps + n_states), dtype=np.int32), np.zeros((2, 1), dtype=np.int64),
             G, C)
@@ -107,49 +125,6 @@ def zeros_on_lines(n):
     padded = np.zeros(n + 8)
     skip = (-padded.ctypes.data % 64) // 8
     return padded[skip:skip + n].reshape(1, n)
-
-
-@intrinsic
-def fma(typingctx, x, y, z):
-    """x y + z rounded once (LLVM's fma: one instruction, half the latency of two; a processor
-    without FMA gets the C library's fma, the same numbers, slower)."""
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-    return types.float64(types.float64, types.float64, types.float64), codegen
-
-
-@compiled
-def fill_rates(G, alpha0, beta):
-    """The tables of alpha_k, computed by learning_rate itself, so a lookup is bit-identical,
-    and of alpha_k / alpha_{k-1} (1 for k = 1: A is 0 before a SAP's first occurrence)."""
-    for k in range(1, RATE_TABLE):
-        G[G_RATES + k] = learning_rate(alpha0, beta, k)
-    G[G_RATIOS + 1] = 1.0
-    for k in range(2, RATE_TABLE):
-        G[G_RATIOS + k] = G[G_RATES + k] / G[G_RATES + k - 1]
-
-
-@inlined
-def rate(G, k):
-    """alpha_k = alpha0 / k**beta."""
-    if k < U(RATE_TABLE):
-        return G[U(G_RATES) + k]
-    return learning_rate(G[G_ALPHA0], G[G_BETA], k)
-
-
-@inlined
-def rate_ratio(G, k, alpha):
-    """alpha_k / alpha_{k-1}, given alpha = alpha_k."""
-    if k < U(RATE_TABLE):
-        return G[U(G_RATIOS) + k]
-    return alpha / learning_rate(G[G_ALPHA0], G[G_BETA], k - U(1))
-
-
-@inlined
-def at(node, field):
-    """Where a SAP's float field is in F's one row: a constant stride, so the index is one
-    multiply-add (a row per SAP would cost a multiplication by a stride read from memory)."""
-    return U(F_WIDTH) * node + U(field)
 
 
 @inlined
@@ -165,13 +140,6 @@ def ring_at(epoch):
 
 
 @inlined
-def local_update(F, node, delta):
-    """LU lines 1-2 for a SAP of this epoch: Q(s, a) + alpha_k (Delta - delta(s, a)) l'(s, a)
-    = B + A Delta, and delta(s, a) <- Delta leaves B and A as they are."""
-    return fma(F[0, at(node, F_SLOPE)], delta, F[0, at(node, F_ANCHOR)])
-
-
-@inlined
 def delta_seen(G, epoch):
     """The Delta a SAP of `epoch` is Local-Updated to: c_e + g_e Delta."""
     slot = ring_at(epoch)
@@ -179,28 +147,9 @@ def delta_seen(G, epoch):
 
 
 @inlined
-def anchor(F, node, q_value, slope, delta_now):
-    """Store a SAP's new A and its B = Q - A delta with delta = Delta (LU line 2)."""
-    F[0, at(node, F_SLOPE)] = slope
-    F[0, at(node, F_ANCHOR)] = fma(-slope, delta_now, q_value)
-
-
-@inlined
-def end_trace(F, node, delta):
-    """A SAP's trace ends (l' <- 0) with its value kept: B takes its value at delta (LU line 1)
-    and A = alpha_k l' becomes 0."""
-    F[0, at(node, F_ANCHOR)] = local_update(F, node, delta)  # LU line 1
-    F[0, at(node, F_SLOPE)] = 0.0
-
-
-@inlined
 def evaluate_state(Q, F, I, G, C, s):
     """Q(s, a) for every action a of s, Local-Updated, into Q."""
-    n_actions = U(C[C_ACTIONS])
-    base = U(s) * n_actions
-    delta = delta_seen(G, I[0, epoch_at(C, s)])
-    for node in range(base, base + n_actions):
-        Q[node] = local_update(F, U(node), delta)  # LU lines 1-2
+    values_into(Q, F, C, s, delta_seen(G, I[0, epoch_at(C, s)]))
 
 
 @inlined
@@ -226,150 +175,59 @@ def join_epoch(F, I, G, C, s):
     C[C_UPDATES] += C[C_ACTIONS]
 
 
-@inlined
-def prepare(Q, F, I, H, G, C, s):
-    """Local Update every action of s into Q: before an action is selected there, or V(s)
-    is read.
-
-    The state the last Global Update led to is already in Q (carry_four), and so is the
-    state of the last prepare, so nothing is done there; their Local Updates were performed
-    and counted once.
-    """
-    if s == C[C_SYNCED]:
-        return
-    evaluate_state(Q, F, I, G, C, s)
-    C[C_UPDATES] += C[C_ACTIONS]
-    C[C_SYNCED] = s  # current until the next update: a second prepare(s) does nothing
+# --- the pieces fast_common.skeleton builds prepare, update and settle from -------------------
 
 
 @inlined
-def value(Q, base, n_actions):
-    """V(s) = max_a Q(s, a), s's actions at base."""
-    if n_actions == U(4):
-        return max(max(Q[base], Q[base + U(1)]), max(Q[base + U(2)], Q[base + U(3)]))
-    v = Q[base]
-    for node in range(base + U(1), base + n_actions):
-        v = max(v, Q[node])
-    return v
-
-
-@inlined
-def step_error(G, target, v_s, phi):
-    """GU lines 3 and 5, given the target r_t + gamma V(s_{t+1}): the new Delta."""
-    e_phi = (target - v_s) * phi  # GU line 3: e_t = r + gamma V(s_{t+1}) - V(s_t), times phi_t
-    delta_now = G[G_DELTA] + e_phi
-    G[G_DELTA] = delta_now  # GU line 5: Delta += e_t phi_t
-    return delta_now
-
-
-@inlined
-def carry_values(Q, F, base, delta_then, factor, r, v_s, phi, gamma):
-    """GU line 1 for a state with four actions (the mazes), anchored at base, whose SAPs see
-    delta_then now and take `factor` of each e_t phi_t; then s_{t+1}'s values after line 5
-    into Q for the next selection there (line 1's Local Updates carried on to the new Delta).
-    Returns r_t + gamma V(s_{t+1})."""
-    b0, a0 = F[0, at(base, F_ANCHOR)], F[0, at(base, F_SLOPE)]
-    b1, a1 = F[0, at(base + U(1), F_ANCHOR)], F[0, at(base + U(1), F_SLOPE)]
-    b2, a2 = F[0, at(base + U(2), F_ANCHOR)], F[0, at(base + U(2), F_SLOPE)]
-    b3, a3 = F[0, at(base + U(3), F_ANCHOR)], F[0, at(base + U(3), F_SLOPE)]
-    # GU line 1: Local Update(s_{t+1}, a) for all a (LU lines 1-2: B + A Delta)
-    q0, q1 = fma(a0, delta_then, b0), fma(a1, delta_then, b1)
-    q2, q3 = fma(a2, delta_then, b2), fma(a3, delta_then, b3)
-    v_next = max(max(q0, q1), max(q2, q3))  # V(s_{t+1})
-    # After line 5 a value is B + A (delta_then + factor e_t phi_t). Written as P + R V(s_{t+1}),
-    # the part known before V(s_{t+1}) computed first: one multiply-add between V and the next
-    # selection.
-    known = delta_then + factor * phi * (r - v_s)
-    per_value = factor * phi * gamma
-    p0, p1 = fma(a0, known, b0), fma(a1, known, b1)
-    p2, p3 = fma(a2, known, b2), fma(a3, known, b3)
-    Q[base] = fma(a0 * per_value, v_next, p0)
-    Q[base + U(1)] = fma(a1 * per_value, v_next, p1)
-    Q[base + U(2)] = fma(a2 * per_value, v_next, p2)
-    Q[base + U(3)] = fma(a3 * per_value, v_next, p3)
-    return fma(gamma, v_next, r)  # r_t + gamma V(s_{t+1})
-
-
-@inlined
-def carry_four(Q, F, I, G, C, s_next, r, v_s, phi):
-    """GU lines 1-5 for a state with four actions: carry_values with s_{t+1}'s epoch's view.
-    Returns r_t + gamma V(s_{t+1}) and the new Delta."""
-    base = U(4) * s_next
-    slot = ring_at(I[0, epoch_at(C, s_next)])
+def state_view(I, G, C, s):
+    """The Delta s's SAPs see (c_e + g_e Delta, their epoch's view) and the share g_e of each
+    later e_t phi_t they collect."""
+    slot = ring_at(I[0, epoch_at(C, s)])
     factor = G[slot + U(1)]
-    delta_then = fma(factor, G[G_DELTA], G[slot])
-    target = carry_values(Q, F, base, delta_then, factor, r, v_s, phi, G[G_GAMMA])
-    return target, step_error(G, target, v_s, phi)
+    return fma(factor, G[G_DELTA], G[slot]), factor
 
 
 @inlined
-def carry_any(Q, F, I, G, C, s_next, r, v_s, phi):
-    """carry_four for any number of actions, through memory."""
-    n_actions = U(C[C_ACTIONS])
-    base = n_actions * s_next
-    epoch = I[0, epoch_at(C, s_next)]
-    delta_then = delta_seen(G, epoch)
-    for node in range(base, base + n_actions):
-        Q[node] = local_update(F, U(node), delta_then)  # GU line 1 (LU lines 1-2)
-    target = fma(G[G_GAMMA], value(Q, base, n_actions), r)  # r_t + gamma V(s_{t+1})
-    delta_now = step_error(G, target, v_s, phi)
-    delta_next = delta_seen(G, epoch)  # s_{t+1}'s Delta now
-    for node in range(base, base + n_actions):
-        Q[node] = local_update(F, U(node), delta_next)
-    return target, delta_now
+def delta_index(C):
+    return U(G_DELTA)
+
+
+join = join_epoch
 
 
 @inlined
-def update(Q, F, I, H, G, C, s, a, r, s_next, terminal):
-    """Global Update(s_t, a_t, r_t, s_{t+1}); Q(s_t, .) must be current (call prepare first)."""
-    n_actions = U(C[C_ACTIONS])
-    base = U(s) * n_actions
-    current = base + U(a)
-    join_epoch(F, I, G, C, U(s))
-    q_sa = Q[current]
-    v_s = value(Q, base, n_actions)  # V(s_t)
-    phi = G[G_PHI] * G[G_GAMMA_LAMBDA]  # GU line 4: phi_t = gamma lambda phi_{t-1}
-    G[G_PHI] = phi
-    if terminal:  # no bootstrap from the goal: V(s_{t+1}) counts as 0, nothing to update
-        target = r
-        delta_now = step_error(G, target, v_s, phi)
-        C[C_SYNCED] = -1
-    else:
-        if n_actions == U(4):
-            target, delta_now = carry_four(Q, F, I, G, C, U(s_next), r, v_s, phi)
-        else:
-            target, delta_now = carry_any(Q, F, I, G, C, U(s_next), r, v_s, phi)
-        C[C_SYNCED] = s_next
-    e_prime = target - q_sa  # GU line 2: e'_t = r_t + gamma V(s_{t+1}) - Q(s_t, a_t)
-    q_line6 = local_update(F, current, delta_now)  # GU line 6: Local Update(s_t, a_t)
-    visits = I[0, current] + 1
-    I[0, current] = visits
-    alpha = rate(G, U(visits))
-    q_new = fma(alpha, e_prime, q_line6)  # GU line 7: Q(s_t, a_t) += alpha_k e'_t
-    Q[current] = q_new  # s_t may be s_{t+1}, selected from next
-    # lines 6 and 7, and line 1 with its carried-on Local Updates
-    C[C_UPDATES] += 2 if terminal else 2 + 2 * C[C_ACTIONS]
-    if C[C_REPLACING]:
-        slope = alpha * replace_traces(F, C, U(s), current, delta_now, phi)
-    else:  # GU line 8: l'(s_t, a_t) += 1/phi_t, as A = alpha_k l' with alpha_{k-1} l' stored
-        slope = fma(rate_ratio(G, U(visits), alpha), F[0, at(current, F_SLOPE)], alpha / phi)
-    anchor(F, current, q_new, slope, delta_now)  # the new alpha_k l', and LU line 2
-    if phi < G[G_THRESHOLD]:  # addendum: phi_t < epsilon_m (trap 1: not 1e-16)
-        close_epoch(F, I, G, C, phi)  # every trace times phi_t, Delta <- 0, phi <- 1
-    if terminal:
-        end_trial(Q, F, I, H, G, C)
+def visits_at(node):
+    return node
 
 
 @inlined
-def replace_traces(F, C, s, current, delta_now, phi):
-    """GU line 8, replacing: l'(s_t, .) <- 0, l'(s_t, a_t) <- 1/phi_t; first let the other
-    actions collect this step's e_t phi_t, or it is lost (trap 3). Returns the new l'."""
-    n_actions = U(C[C_ACTIONS])
-    for node in range(s * n_actions, (s + U(1)) * n_actions):
-        if U(node) != current:
-            end_trace(F, U(node), delta_now)  # LU lines 1-2, then l' <- 0
-    C[C_UPDATES] += C[C_ACTIONS] - 1
-    return 1.0 / phi
+def end_trace(F, C, node, delta):
+    """l' <- 0 with the value kept: A = alpha_k l' is l'."""
+    end_slope(F, node, delta)
+
+
+@inlined
+def replaced_slope(F, C, node, alpha, phi):
+    """GU line 8, replacing: l'(s_t, a_t) <- 1/phi_t, so A = alpha_k / phi_t."""
+    return alpha * (1.0 / phi)
+
+
+@inlined
+def accumulated_slope(F, G, C, node, visits, alpha, phi):
+    """GU line 8, accumulating: l' += 1/phi_t, as A = alpha_k l' with alpha_{k-1} l' stored:
+    A <- (alpha_k / alpha_{k-1}) A + alpha_k / phi_t."""
+    return fma(rate_ratio(G, visits, alpha), F[0, at(node, F_SLOPE)], alpha / phi)
+
+
+@inlined
+def remember(H, C, node):
+    """The addendum's H: none here, the rescale is lazy."""
+
+
+@inlined
+def rescale(Q, F, I, H, G, C, phi):
+    """The addendum, lazily: the epoch closes with factor phi_t."""
+    close_epoch(F, I, G, C, phi)
 
 
 @inlined
@@ -417,11 +275,4 @@ def end_trial(Q, F, I, H, G, C):
     C[C_SYNCED] = -1
 
 
-@compiled
-def settle(Q, F, I, H, G, C):
-    """Every Q-value with its pending updates applied, into Q (what q_table() needs); reading
-    Q is not learning, so these Local Updates are not counted. The state the last Global
-    Update led to is in Q already (prepare)."""
-    for s in range(Q.shape[0] // C[C_ACTIONS]):
-        if s != C[C_SYNCED]:
-            evaluate_state(Q, F, I, G, C, s)
+prepare, update, settle = skeleton(sys.modules[__name__])

@@ -43,10 +43,11 @@ import numpy as np
 from ..jit import compiled, inlined
 from . import fast
 from .common import C_ACTIONS, C_UPDATES
-from .fast import (
+from .fast import G_DELTA, close_epoch, delta_seen, epoch_at, evaluate_state, join_epoch
+from .fast import settle as settle
+from .fast_common import (
     C_REPLACING,
     F_SLOPE,
-    G_DELTA,
     G_GAMMA,
     G_GAMMA_LAMBDA,
     G_PHI,
@@ -54,13 +55,8 @@ from .fast import (
     U,
     anchor,
     at,
-    close_epoch,
-    delta_seen,
-    end_trace,
-    epoch_at,
-    evaluate_state,
+    end_slope,
     fma,
-    join_epoch,
     local_update,
     rate,
     rate_ratio,
@@ -68,10 +64,12 @@ from .fast import (
 
 NEEDS_NEXT_ACTION = True
 SARSA, WATKINS, TRUE_ONLINE = 0, 1, 2  # the kind of learner: a constant at each call site
-G_Q_OLD = fast.G_RATIOS + fast.RATE_TABLE  # true online's Q_old, after fast's G
+# The state: fast.py's, and G_Q_OLD (true online's Q_old) after fast's G, C_PENDING (the
+# action selected in s_{t+1} and not yet taken, then its state: loop.py) after fast's C
+G_Q_OLD = fast.G_END
 TIE = 1e-9  # Watkins: a_{t+1} is greedy when Q(s_{t+1}, a_{t+1}) >= V(s_{t+1}) - TIE
 # max_b |Q(s_{t+1}, b)| (watkins.py: the textbook's exact ties must stay ties here)
-C_PENDING = 7  # after fast's C: the action selected in s_{t+1} and not yet taken, its state
+C_PENDING = fast.C_END
 
 
 def new_state(n_states, n_actions, **params):
@@ -79,6 +77,9 @@ def new_state(n_states, n_actions, **params):
     Q, F, I, H, G, C = fast.new_state(n_states, n_actions, **params)
     assert C.shape[0] == C_PENDING and G.shape[0] == G_Q_OLD
     return Q, F, I, H, np.append(G, 0.0), np.append(C, np.array([-1, -1], dtype=np.int64))
+
+
+# settle is fast.py's: these learners leave C_SYNCED at -1, so it evaluates every state
 
 
 @inlined
@@ -140,7 +141,7 @@ def td_update(Q, F, I, H, G, C, s, a, r, s_next, terminal, a_next, kind):
     elif C[C_REPLACING]:  # 4, replacing: the other actions of s_t end their traces first
         for node in range(base, base + n_actions):
             if U(node) != current:
-                end_trace(F, U(node), delta_before)
+                end_slope(F, U(node), delta_before)
         C[C_UPDATES] += C[C_ACTIONS] - 1
         slope = alpha / phi
     else:  # 4, accumulating: l' += 1 / phi_t
@@ -152,10 +153,3 @@ def td_update(Q, F, I, H, G, C, s, a, r, s_next, terminal, a_next, kind):
         cut(F, I, G, C)
     elif phi < G[G_THRESHOLD]:  # the addendum's rescale (trap 1: not 1e-16)
         close_epoch(F, I, G, C, phi)
-
-
-@compiled
-def settle(Q, F, I, H, G, C):
-    """Every Q-value with its pending updates applied, into Q (not counted)."""
-    for s in range(Q.shape[0] // C[C_ACTIONS]):
-        evaluate_state(Q, F, I, G, C, s)
