@@ -7,19 +7,22 @@
 #   docker compose run --rm sweep                     # Table 1 (experiment=table1)
 #   docker compose run --rm sweep experiment=smoke    # any jobs.sweep overrides
 #   docker compose exec nightly /app/deploy/nightly-job.sh   # a nightly, now
+# `docker-compose` (compose v1, 1.29) reads this file too: it has no top-level `name:` for
+# that reason (the project is named by COMPOSE_PROJECT_NAME in .env). docs/deployment.md
+# has the whole procedure; deploy/compose-e2e.sh runs it on a real Docker engine.
 #
 # MLflow UI: http://127.0.0.1:${MLFLOW_PORT}, Ray dashboard: http://127.0.0.1:${RAY_DASHBOARD_PORT}
 # (it asks for RAY_AUTH_TOKEN). Nothing else is published, and both bind 127.0.0.1 only.
 # Sweeps and nightlies are Ray jobs: their drivers run on ray-head, their logs stay in the
 # dashboard, and the submitting container streams them and exits with the job's status.
 
-name: qlambda
-
 x-qlambda: &qlambda
   image: qlambda:${QLAMBDA_IMAGE_TAG:-0.1.0}
   build:
     context: .
     args:
+      # The base: python:3.11-slim, or any Debian bookworm image (see the Dockerfile).
+      BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
       # Must equal the ray pin in constraints.txt (the Dockerfile checks at build time,
       # tests/test_compose.py checks in CI).
       RAY_VERSION: "2.61.0"
@@ -40,7 +43,9 @@ x-client-env: &client-env
 
 services:
   postgres:
-    image: postgres:15-bookworm  # the major version the wiring test runs against
+    # The major version the wiring test runs against; POSTGRES_IMAGE may name another build
+    # of it (deploy/compose-e2e.sh builds one from Debian's packages).
+    image: ${POSTGRES_IMAGE:-postgres:15-bookworm}
     environment:
       POSTGRES_USER: mlflow
       POSTGRES_DB: mlflow

@@ -209,7 +209,14 @@ def test_ray_version_is_one_and_the_same_in_compose_dockerfile_constraints_and_h
 
 def test_the_image_installs_the_project_under_the_constraints():
     text = dockerfile()
-    assert re.search(r"^FROM python:3\.11-slim$", text, re.M), "the base is not python:3.11-slim"
+    # the base is a build argument whose default, for users, stays python:3.11-slim
+    assert re.search(r"^ARG BASE_IMAGE=python:3\.11-slim$", text, re.M), (
+        "the base's default is not python:3.11-slim")
+    assert re.search(r"^FROM \$\{BASE_IMAGE\}( AS \w+)?$", text, re.M), (
+        "the image is not built FROM ${BASE_IMAGE}")
+    base_args = {svc["build"]["args"].get("BASE_IMAGE")
+                 for svc in compose()["services"].values() if "build" in svc}
+    assert base_args == {"python:3.11-slim"}, f"compose builds from {base_args} by default"
     assert f"{sys.version_info.major}.{sys.version_info.minor}" == "3.11", (
         "the tests run on another Python than the image's 3.11")
     assert re.search(r"pip install -c constraints\.txt \.(\s|$)", text), (
@@ -231,6 +238,15 @@ def test_every_service_image_is_pinned(services):
     assert len(built) == 1, f"the project services run different images: {built}"
     assert services["postgres"]["image"].startswith("postgres:15"), (
         "postgres must stay on the major version the wiring test runs (Debian 12's 15)")
+    assert raw_compose()["services"]["postgres"]["image"] == (
+        "${POSTGRES_IMAGE:-postgres:15-bookworm}"), "the PostgreSQL image is not a setting"
+
+
+def test_compose_v1_reads_the_file():
+    """Debian's docker-compose (1.29, compose v1) rejects a top-level `name:`; the project
+    name comes from COMPOSE_PROJECT_NAME in .env instead."""
+    assert "name" not in raw_compose(), "docker-compose 1.29 refuses a top-level name:"
+    assert parse_dotenv(ENV_EXAMPLE).get("COMPOSE_PROJECT_NAME") == "qlambda"
 
 
 # --- network exposure and secrets -----------------------------------------------------
@@ -276,7 +292,8 @@ def test_secrets_are_required_from_the_environment_and_never_written_down():
 
 
 def test_every_compose_variable_is_documented_in_env_example():
-    documented = set(parse_dotenv(ENV_EXAMPLE))
+    # COMPOSE_* are compose's own settings (the project name), read from .env, not interpolated
+    documented = {name for name in parse_dotenv(ENV_EXAMPLE) if not name.startswith("COMPOSE_")}
     assert referenced_variables() == documented, (
         f"undocumented: {referenced_variables() - documented}; "
         f"documented but unused: {documented - referenced_variables()}")
