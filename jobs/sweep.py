@@ -1,8 +1,124 @@
-"""`python -m jobs.sweep`: the entry point; the work is in jobs.run.sweep."""
+"""``python -m jobs.sweep [options] [overrides...]``: Hydra grids on Ray actors, runs in MLflow,
+then the report.
+
+With no arguments it reproduces Table 1 of the paper on this machine (a private local Ray,
+MLflow in ``qlambda-runs/``). This module is the command: it parses the command line,
+composes the config (jobs.run.config), runs the sweep (jobs.run.sweep.run_sweep) and, as its
+last step, builds the report (jobs.report.table1.report_for_sweep), then exits with the
+sweep's code (jobs.errors.cli_errors: one line and the exit code for every error).
+"""
+
+from __future__ import annotations
 
 import sys
+from dataclasses import dataclass, field
 
-from jobs.run.sweep import main
+from jobs.cli import cli_errors
+from jobs.errors import UserError, one_line
+from jobs.run.config import compose_config, print_cfg, resolve
+from jobs.run.grid import parse_sweep
+
+PROG = "python -m jobs.sweep"
+
+USAGE = f"""\
+usage: {PROG} [--cfg job|hydra|all] [--dry-run] [--debug] [--config-dir DIR] [override ...]
+
+Runs a grid of qlambda runs on Ray and records every run in MLflow. Overrides use Hydra's
+syntax; the default reproduces Table 1 of the paper (experiment=table1).
+
+  experiment=smoke | table1 | lambda_beta     a preset (conf/experiment/)
+  seeds=[0,1,2] maze.size=50 maze.count=5      any grid value
+  systems.lambdas=[0.9,0.95] systems.betas=[0.2,0.3]
+  run.steps=100000                             run length
+  tracking.uri=http://host:5000                an MLflow tracking server (default: ./qlambda-runs)
+  cluster.address=auto | host:6379 | ray://host:10001   join a Ray cluster (default: local)
+  rerun=true                                   rerun points that already have a FINISHED run
+
+options:
+  --cfg job|hydra|all   print the resolved config and the run count, start nothing
+  --dry-run             print the runs it would start and skip, start nothing (= dry_run=true)
+  --debug               tracebacks instead of one-line errors (= debug=true, QLAMBDA_DEBUG=1)
+  --config-dir DIR      also search DIR for configs (e.g. DIR/experiment/mine.yaml)
+  -h, --help            this text
+"""
+
+
+@dataclass
+class Args:
+    overrides: list[str] = field(default_factory=list)
+    cfg: str | None = None
+    dry_run: bool = False
+    debug: bool = False
+    config_dir: str | None = None
+    help: bool = False
+
+
+def parse_args(argv: list[str]) -> Args:
+    args, it = Args(), iter(argv)
+    for arg in it:
+        if arg in ("-h", "--help"):
+            args.help = True
+        elif arg in ("--cfg", "-c") or arg.startswith("--cfg="):
+            args.cfg = arg.split("=", 1)[1] if "=" in arg else next(it, None)
+            if args.cfg not in ("job", "hydra", "all"):
+                raise UserError(f"--cfg takes job, hydra or all, got {args.cfg!r}")
+        elif arg == "--dry-run":
+            args.dry_run = True
+        elif arg == "--debug":
+            args.debug = True
+        elif arg in ("--config-dir", "-cd") or arg.startswith("--config-dir="):
+            args.config_dir = arg.split("=", 1)[1] if "=" in arg else next(it, None)
+            if not args.config_dir:
+                raise UserError("--config-dir needs a directory")
+        elif arg.startswith("-"):
+            raise UserError(f"unknown option {arg!r} (see {PROG} --help)")
+        else:
+            args.overrides.append(arg)
+    return args
+
+
+def report_step(done) -> None:
+    """The sweep's last step (``report: true``): the report of its parent run, its files under
+    the store dir (the cwd stays clean). The runs are recorded: a report that fails is a
+    warning, not the sweep's failure."""
+    if not done.sweep.report:
+        return
+    from jobs.report import table1  # see _main: the report wing's imports
+
+    try:
+        table1.report_for_sweep(done.tracking_uri, done.experiment, done.parent_run_id,
+                                out_dir=done.store_dir / "reports" / done.parent_run_id,
+                                echo=done.out)
+    except Exception as exc:  # noqa: BLE001 - the runs are recorded; the report is extra
+        print(f"{PROG}: warning: the Table 1 report failed: {one_line(exc)}", file=sys.stderr)
+
+
+def _main(argv: list[str]) -> int:
+    args = parse_args(argv)
+    if args.help:
+        print(USAGE, end="")
+        return 0
+    cfg = compose_config(args.overrides, args.config_dir, with_hydra=args.cfg in ("hydra", "all"))
+    if args.cfg:
+        return print_cfg(cfg, args.cfg)
+    config = resolve(cfg)
+    if args.dry_run:
+        config["dry_run"] = True
+    if args.debug:
+        config["debug"] = True
+    sweep = parse_sweep(config)
+    # The run and report wings are imported once the config is valid: --help, --cfg and bad
+    # input answer in 0.7 s instead of 4 s (python -X importtime: mlflow 1.6 s, scipy.stats
+    # 1.1 s, matplotlib 0.9 s, ray 0.4 s).
+    from jobs.run.sweep import run_sweep
+
+    return run_sweep(sweep, then=report_step)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    return cli_errors(_main, argv, PROG)
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -103,7 +103,7 @@ def runs_in(uri: str, experiment: str = "qlambda", role: str | None = None) -> l
     """Every live run of an experiment (optionally only sweeps or points), any status."""
     from mlflow.tracking import MlflowClient
 
-    from jobs import schema
+    from jobs import vocab
 
     if uri.startswith("sqlite:///") and not Path(uri[len("sqlite:///"):]).exists():
         return []  # not yet: a client would create the store, racing the sweep creating it
@@ -111,7 +111,7 @@ def runs_in(uri: str, experiment: str = "qlambda", role: str | None = None) -> l
     exp = client.get_experiment_by_name(experiment)
     if exp is None:
         return []
-    flt = f"tags.`{schema.TAG_ROLE}` = '{role}'" if role else ""
+    flt = f"tags.`{vocab.TAG_ROLE}` = '{role}'" if role else ""
     runs, token = [], None
     while True:
         page = client.search_runs([exp.experiment_id], flt, max_results=1000, page_token=token)
@@ -300,13 +300,13 @@ def assert_store_holds_grid(uri: str, specs, experiment: str = "qlambda",
     """The store holds the grid, whatever happened: one FINISHED child run per grid point,
     no point twice, nothing outside the grid, no child run left RUNNING, and every run's
     metrics equal to an undisturbed run of its point. Returns the FINISHED runs."""
-    from jobs import schema
+    from jobs import vocab
 
-    points = runs_in(uri, experiment, role=schema.ROLE_POINT)
-    running = [r.data.tags.get(schema.TAG_RUN_KEY) for r in points if r.info.status == "RUNNING"]
+    points = runs_in(uri, experiment, role=vocab.ROLE_POINT)
+    running = [r.data.tags.get(vocab.TAG_RUN_KEY) for r in points if r.info.status == "RUNNING"]
     assert not running, f"child runs left RUNNING for points {running}"
     finished = [r for r in points if r.info.status == "FINISHED"]
-    keys = [r.data.tags[schema.TAG_RUN_KEY] for r in finished]
+    keys = [r.data.tags[vocab.TAG_RUN_KEY] for r in finished]
     twice = sorted({k for k in keys if keys.count(k) > 1})
     assert not twice, f"points with more than one FINISHED run: {twice}"
     grid = {s.key for s in specs}
@@ -314,7 +314,7 @@ def assert_store_holds_grid(uri: str, specs, experiment: str = "qlambda",
                                f"{sorted(grid - set(keys))}, extra {sorted(set(keys) - grid)}")
     reference = reference if reference is not None else undisturbed(specs)
     for run in finished:
-        key = run.data.tags[schema.TAG_RUN_KEY]
+        key = run.data.tags[vocab.TAG_RUN_KEY]
         got = {m: run.data.metrics.get(m) for m in COMPARED}
         assert got == reference[key], (f"point {key}: recorded metrics {got} differ from an "
                                        f"undisturbed run {reference[key]}")

@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 
-from jobs import schema
+from jobs import vocab
 from jobs.report import claims
 from jobs.report.claims import FAIL, INCONCLUSIVE, NA, PASS
 from jobs.report.paper import load_table
 from jobs.report.stats import Row, Stat
-from jobs.schema import system_name
+from jobs.vocab import system_name
 
 PAPER_BETA = {0.0: 0.0, 0.5: 0.0, 0.7: 0.1, 0.9: 0.2, 0.95: 0.3, 0.99: 0.4}
 MAZES = 20
@@ -47,11 +47,11 @@ def row(algorithm, lam, *, total=9e6, total_sd=3e5, final=41_000.0, final_sd=500
     """A Table 1 row with one run per maze (seed 0); ``cpu`` None: no CPU times; ``values``
     overrides a metric's per-maze values."""
     system = system_name(algorithm, lam)
-    per_maze = {schema.M_TOTAL: spread(total, total_sd, system + "total", mazes),
-                schema.M_FINAL: spread(final, final_sd, system + "final", mazes),
-                schema.M_OPTIMUM: np.full(mazes, OPTIMUM)}
+    per_maze = {vocab.M_TOTAL: spread(total, total_sd, system + "total", mazes),
+                vocab.M_FINAL: spread(final, final_sd, system + "final", mazes),
+                vocab.M_OPTIMUM: np.full(mazes, OPTIMUM)}
     if cpu is not None:
-        per_maze[schema.M_CPU] = spread(cpu, cpu * 0.05 if cpu_sd is None else cpu_sd,
+        per_maze[vocab.M_CPU] = spread(cpu, cpu * 0.05 if cpu_sd is None else cpu_sd,
                                         system + "cpu", mazes)
     per_maze |= values or {}
     samples = {m: tuple((i, 0, float(v)) for i, v in enumerate(vs)) for m, vs in per_maze.items()}
@@ -60,9 +60,9 @@ def row(algorithm, lam, *, total=9e6, total_sd=3e5, final=41_000.0, final_sd=500
     return Row(system=label or system, base_system=system, algorithm=algorithm,
                lam=0.0 if algorithm == "q" else lam,
                beta=PAPER_BETA.get(lam, 0.0) if beta is None else beta, n_runs=mazes,
-               n_mazes=mazes, n_seeds=1, final=stat[schema.M_FINAL],
-               total=stat[schema.M_TOTAL], cpu=stat.get(schema.M_CPU, nan),
-               optimum=stat[schema.M_OPTIMUM], updates_per_step=nan, samples=samples)
+               n_mazes=mazes, n_seeds=1, final=stat[vocab.M_FINAL],
+               total=stat[vocab.M_TOTAL], cpu=stat.get(vocab.M_CPU, nan),
+               optimum=stat[vocab.M_OPTIMUM], updates_per_step=nan, samples=samples)
 
 
 def verdicts(rows) -> dict[int, str]:
@@ -134,7 +134,7 @@ def replace_row_values(r: Row, changed: dict | None) -> Row:
     if not changed:
         return r
     args = dict(total=r.total.mean, total_sd=r.total.std, final=r.final.mean,
-                final_sd=r.final.std, cpu=r.cpu.mean if r.samples.get(schema.M_CPU) else None,
+                final_sd=r.final.std, cpu=r.cpu.mean if r.samples.get(vocab.M_CPU) else None,
                 mazes=r.n_mazes)
     return row(r.algorithm, r.lam, **(args | changed))
 
@@ -233,9 +233,9 @@ def test_cpu_claims_use_the_per_maze_ratios_not_the_means():
     slow = np.where(np.arange(MAZES) % 5 == 0, 1.8, 1.0)
     q_times = 0.1 * slow
     rows = full_grid()
-    rows[0] = row("q", 0.0, total=4.8e6, final=41_500.0, values={schema.M_CPU: q_times})
+    rows[0] = row("q", 0.0, total=4.8e6, final=41_500.0, values={vocab.M_CPU: q_times})
     rows = [row(r.algorithm, r.lam, total=r.total.mean, final=r.final.mean,
-                values={schema.M_CPU: 0.14 * slow}) if r.algorithm == "fast" else r
+                values={vocab.M_CPU: 0.14 * slow}) if r.algorithm == "fast" else r
             for r in rows]
     c = claim(rows, 4)
     assert c.verdict == PASS and math.isclose(c.statistic, 1.4) and math.isclose(c.high, 1.4)
@@ -288,8 +288,8 @@ def test_claim6_a_significant_small_gap_is_still_equivalent():
     the two learn about equally well; equivalence is what the claim asserts."""
     fast = row("fast", 0.99, total=8.6e6, total_sd=3e5)
     pw = row("pw", 0.99, total=8.6e6 * 0.98, total_sd=3e5)
-    a = np.array([v for _, _, v in fast.samples[schema.M_TOTAL]])
-    b = np.array([v for _, _, v in pw.samples[schema.M_TOTAL]])
+    a = np.array([v for _, _, v in fast.samples[vocab.M_TOTAL]])
+    b = np.array([v for _, _, v in pw.samples[vocab.M_TOTAL]])
     assert scipy_stats.ttest_rel(a, b).pvalue < 0.05
     assert claim([fast, pw], 6).verdict == PASS
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from conftest import runs_in, stop_group, subprocess_env
 
-from jobs import schema
+from jobs import vocab
 
 TIMEOUT_S = 300  # a failure should show the output, not hang the suite; expected: ~1 min
 SMOKE_RUNS = 6  # 2 mazes x 3 systems x 1 seed
@@ -44,7 +44,7 @@ def test_the_smoke_sweep_works_from_a_cold_kernel_cache_in_a_fresh_directory(tmp
     assert "compiling kernels" in err, f"stderr does not show the compile step:\n{shown}"
     compiled = list(kernels.glob("kernels-*/**/*.nbi"))
     assert compiled, f"no kernel was written to the cold cache {kernels}:\n{shown}"
-    points = runs_in(tmp_store.uri, role=schema.ROLE_POINT)
+    points = runs_in(tmp_store.uri, role=vocab.ROLE_POINT)
     finished = [r for r in points if r.info.status == "FINISHED"]
     assert len(finished) == SMOKE_RUNS, (
         f"{len(finished)} FINISHED runs of {SMOKE_RUNS} in the store "

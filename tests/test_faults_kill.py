@@ -14,20 +14,21 @@ import threading
 from conftest import SMOKE, assert_store_holds_grid, run_cli, runs_in, start_cli, wait_for
 from fault_workers import FaultyWorker, running_pid, set_faults
 
-from jobs import schema
-from jobs.run import sweep as sweep_mod
-from jobs.run.tracking import TAG_ATTEMPTS, TAG_WORKER
+from jobs import vocab
+from jobs.run import sweep as driver
+from jobs.run.config import load_sweep
+from jobs.vocab import TAG_ATTEMPTS, TAG_WORKER
 
 
 def statuses(uri: str) -> dict[str, list[str]]:
     """run key -> statuses of its child runs ({} while the store is being created)."""
     out: dict[str, list[str]] = {}
     try:
-        points = runs_in(uri, role=schema.ROLE_POINT)
+        points = runs_in(uri, role=vocab.ROLE_POINT)
     except Exception:  # noqa: BLE001 - no store yet
         return out
     for run in points:
-        out.setdefault(run.data.tags[schema.TAG_RUN_KEY], []).append(run.info.status)
+        out.setdefault(run.data.tags[vocab.TAG_RUN_KEY], []).append(run.info.status)
     return out
 
 
@@ -36,7 +37,7 @@ def finished(uri: str) -> int:
 
 
 def test_worker_killed_mid_run_is_replaced_and_its_point_redone(ray_local, tmp_store):
-    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides])
+    sweep = load_sweep([*SMOKE, *tmp_store.overrides])
     victim = sweep.specs[2]
     set_faults(stall_once=[victim.key])  # its first attempt sleeps: the kill lands mid-run
     killed: dict[str, int] = {}
@@ -48,14 +49,14 @@ def test_worker_killed_mid_run_is_replaced_and_its_point_redone(ray_local, tmp_s
 
     killer = threading.Thread(target=kill_the_victim, daemon=True)
     killer.start()
-    assert sweep_mod.run_sweep(sweep, worker_cls=FaultyWorker) == 0, "the sweep completes"
+    assert driver.run_sweep(sweep, worker_cls=FaultyWorker) == 0, "the sweep completes"
     killer.join(10)
     assert killed, "the victim's worker process was never killed"
     runs = assert_store_holds_grid(tmp_store.uri, sweep.specs)
-    parent = runs_in(tmp_store.uri, role=schema.ROLE_SWEEP)[0]
+    parent = runs_in(tmp_store.uri, role=vocab.ROLE_SWEEP)[0]
     assert parent.info.status == "FINISHED" and parent.data.metrics["worker_deaths"] >= 1, \
         "the death is noticed and recorded on the parent run"
-    redone = next(r for r in runs if r.data.tags[schema.TAG_RUN_KEY] == victim.key)
+    redone = next(r for r in runs if r.data.tags[vocab.TAG_RUN_KEY] == victim.key)
     assert redone.data.tags[TAG_ATTEMPTS] == "2", "the killed run was started a second time"
     assert redone.data.tags[TAG_WORKER] != f"{socket.gethostname()}:{killed['pid']}", \
         "the result comes from a live worker, not the killed one"
@@ -70,7 +71,7 @@ def test_driver_killed_mid_sweep_is_resumed_by_the_next_invocation(tmp_path):
     store = tmp_path / "qlambda-runs"
     args = [*DRIVER, f"tracking.store_dir={store}"]
     uri = f"sqlite:///{store / 'mlflow.db'}"
-    sweep = sweep_mod.load_sweep(args)
+    sweep = load_sweep(args)
     proc = start_cli(args, cwd=tmp_path)
     try:
         def progressed():
@@ -89,23 +90,23 @@ def test_driver_killed_mid_sweep_is_resumed_by_the_next_invocation(tmp_path):
         proc.wait()
     at_kill = statuses(uri)
     kept = {k for k, v in at_kill.items() if "FINISHED" in v}
-    left_running = {r.info.run_id for r in runs_in(uri, role=schema.ROLE_POINT)
+    left_running = {r.info.run_id for r in runs_in(uri, role=vocab.ROLE_POINT)
                     if r.info.status == "RUNNING"}
     assert 0 < len(kept) < len(sweep.specs), f"the kill must land mid-sweep: {at_kill}"
-    dead_parent = runs_in(uri, role=schema.ROLE_SWEEP)[0]
+    dead_parent = runs_in(uri, role=vocab.ROLE_SWEEP)[0]
     assert dead_parent.info.status == "RUNNING", "a SIGKILLed driver cannot end its parent run"
-    kept_ids = {r.info.run_id for r in runs_in(uri, role=schema.ROLE_POINT)
+    kept_ids = {r.info.run_id for r in runs_in(uri, role=vocab.ROLE_POINT)
                 if r.info.status == "FINISHED"}
 
     again = run_cli(args, cwd=tmp_path)
     assert again.returncode == 0, again.stderr
     runs = assert_store_holds_grid(uri, sweep.specs)
     assert kept_ids <= {r.info.run_id for r in runs}, "runs finished before the kill are kept"
-    parents = {r.info.run_id: r.info.status for r in runs_in(uri, role=schema.ROLE_SWEEP)}
+    parents = {r.info.run_id: r.info.status for r in runs_in(uri, role=vocab.ROLE_SWEEP)}
     assert parents[dead_parent.info.run_id] == "KILLED", "the dead driver's parent is KILLED"
     replayed = re.search(r"recorded (\d+) result\(s\) left unrecorded", again.stdout)
     replayed = int(replayed.group(1)) if replayed else 0
-    after = {r.info.run_id: r.info.status for r in runs_in(uri, role=schema.ROLE_POINT)}
+    after = {r.info.run_id: r.info.status for r in runs_in(uri, role=vocab.ROLE_POINT)}
     ended = sorted(after[run_id] for run_id in left_running)
     assert ended == ["FINISHED"] * replayed + ["KILLED"] * (len(left_running) - replayed), \
         f"the dead driver's RUNNING runs: its spooled results FINISHED, the rest KILLED: {ended}"

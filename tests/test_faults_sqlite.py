@@ -13,8 +13,9 @@ import pytest
 from conftest import SMOKE, assert_store_holds_grid, runs_in, wait_for
 from fault_workers import FaultyWorker, set_faults
 
-from jobs import schema
-from jobs.run import sweep as sweep_mod
+from jobs import vocab
+from jobs.run import sweep as driver
+from jobs.run.config import load_sweep
 
 pytestmark = pytest.mark.usefixtures("ray_local")
 HOLD_S = 4.0
@@ -28,7 +29,7 @@ con.execute("COMMIT")
 
 
 def test_store_locked_by_another_process_does_not_crash_the_sweep(tmp_store):
-    sweep = sweep_mod.load_sweep([*SMOKE, "seeds=[0,1]", *tmp_store.overrides])
+    sweep = load_sweep([*SMOKE, "seeds=[0,1]", *tmp_store.overrides])
     set_faults(delay_s=0.3)
     seen: dict = {}
 
@@ -36,7 +37,7 @@ def test_store_locked_by_another_process_does_not_crash_the_sweep(tmp_store):
         def first():
             try:
                 return sum(r.info.status == "FINISHED"
-                           for r in runs_in(tmp_store.uri, role=schema.ROLE_POINT))
+                           for r in runs_in(tmp_store.uri, role=vocab.ROLE_POINT))
             except Exception:  # noqa: BLE001 - the store is being created
                 return 0
 
@@ -51,7 +52,7 @@ def test_store_locked_by_another_process_does_not_crash_the_sweep(tmp_store):
 
     thread = threading.Thread(target=lock_the_store, daemon=True)
     thread.start()
-    assert sweep_mod.run_sweep(sweep, worker_cls=FaultyWorker) == 0, "the sweep completes"
+    assert driver.run_sweep(sweep, worker_cls=FaultyWorker) == 0, "the sweep completes"
     thread.join(60)
     assert seen.get("held_s", 0) >= HOLD_S, f"the store was held locked: {seen}"
     assert seen["finished_before"] < len(sweep.specs), "the lock hit the middle of the sweep"
@@ -66,7 +67,7 @@ def test_a_fresh_store_appears_complete_or_not_at_all(tmp_store):
 
     from jobs.run.tracking import Tracker
 
-    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides])
+    sweep = load_sweep([*SMOKE, *tmp_store.overrides])
     path = tmp_store.dir / "mlflow.db"
     seen, done = [], threading.Event()
 

@@ -8,9 +8,11 @@ import json
 import pytest
 
 import qlambda
+from jobs import sweep as sweep_entry
 from jobs.errors import UserError
+from jobs.run.config import compose_config, load_sweep, resolve
 from jobs.run.grid import RunSpec, parse_sweep, plan, run_key, sweep_id
-from jobs.run.sweep import compose_config, load_sweep, resolve
+from jobs.vocab import EXIT_USAGE
 
 TABLE1_SYSTEMS = {("q", 0.0, 0.0)} | {
     (a, lam, beta) for a in ("fast", "pw")
@@ -28,7 +30,8 @@ def test_default_is_table1_of_the_paper():
     assert systems(sweep) == TABLE1_SYSTEMS, "the 11 systems with the paper's beta per lambda"
     assert {s.maze_index for s in sweep.specs} == set(range(20))
     one = sweep.specs[0]
-    assert (one.steps, one.gamma, one.maze_size, one.maze_blocked, one.cutoff) == \
+    pw = next(s for s in sweep.specs if s.algorithm == "pw")
+    assert (one.steps, one.gamma, one.maze_size, one.maze_blocked, pw.option("cutoff")) == \
         (5_000_000, 0.99, 100, 0.2, 0.01), "the paper's settings"
     assert {s.seed for s in sweep.specs} == {0}
 
@@ -52,10 +55,78 @@ def test_command_line_overrides_reach_the_grid():
 
 
 def test_null_options_record_the_cores_defaults():
-    spec = load_sweep(["experiment=smoke"]).specs[0]
+    spec = next(s for s in load_sweep(["experiment=smoke"]).specs if s.algorithm == "fast")
     default = qlambda.learners.OPTIONS["rescale_threshold"].default  # the registry's
     assert default == qlambda.learners.fast.DEFAULT_RESCALE_THRESHOLD
-    assert spec.rescale_threshold == default, "rescale_threshold=null must record the real value"
+    assert spec.option("rescale_threshold") == default, "null must record the real value"
+    assert spec.to_dict()["rescale_threshold"] == default
+
+
+# Table 1's run keys as the sweep computed them before the learners' options moved into the
+# registry (commit cc12a27): the RunSpec changed shape, its keys must not.
+TABLE1_KEYS = {("q", 0.0, 0.0): "ee308ab8912ade8d", ("fast", 0.5, 0.0): "0da253028e722689",
+               ("fast", 0.99, 0.4): "dff35004a56176d5", ("pw", 0.9, 0.2): "a79c029f661fc0e2",
+               ("pw", 0.99, 0.4): "154a98500b4aa6c3"}
+PRESET_SWEEP_IDS = {"table1": "051150c1d8252774", "lambda_beta": "20432bfc8d1fa74e",
+                    "smoke": "53c3b4f1cc9d3d02"}
+
+
+def test_the_run_keys_of_recorded_runs_are_unchanged():
+    specs = {(s.algorithm, s.lam, s.beta): s for s in load_sweep([]).specs if s.maze_index == 0}
+    assert {system: specs[system].key for system in TABLE1_KEYS} == TABLE1_KEYS
+    for preset, expected in PRESET_SWEEP_IDS.items():  # every key of the three presets
+        assert load_sweep([f"experiment={preset}"]).sweep_id == expected, preset
+
+
+def test_a_spec_holds_its_learners_options_as_the_registry_declares_them():
+    common = {o.name for o in qlambda.learners.COMMON}
+    assert common <= {f.name for f in dataclasses.fields(RunSpec)}, "COMMON are fields"
+    for spec in load_sweep(["experiment=smoke"]).specs:
+        own = qlambda.learners.entry(spec.algorithm).options
+        assert [name for name, _ in spec.options] == sorted(o.name for o in own), spec.label()
+        learner = qlambda.make_learner(spec.algorithm, 4, 4, **spec.learner_options())
+        assert learner.params == {**spec.learner_options()}, "the spec is what the core takes"
+
+
+def test_rescale_is_a_sweep_option():
+    lazy = load_sweep(["experiment=smoke"]).specs
+    swept = load_sweep(["experiment=smoke", "systems.rescale=sweep"]).specs
+    for a, b in zip(lazy, swept, strict=True):
+        if a.algorithm == "fast":
+            assert (a.option("rescale"), b.option("rescale")) == ("lazy", "sweep")
+            assert "rescale" not in a.to_dict() and b.to_dict()["rescale"] == "sweep"
+            assert a.key != b.key and b.run_kwargs()["rescale"] == "sweep"
+        else:
+            assert a.key == b.key, f"{a.algorithm} takes no rescale: its key must not move"
+    with pytest.raises(UserError, match="systems.rescale"):
+        load_sweep(["experiment=smoke", "systems.rescale=eager"])
+
+
+@pytest.mark.parametrize("extra, owner", [
+    ("{algorithm: sarsa, lam: 0.9, beta: 0.0, cutoff: 0.05}", "pw"),
+    ("{algorithm: pw, lam: 0.9, beta: 0.0, rescale: sweep}", "fast"),
+    ("{algorithm: q, beta: 0.0, pw_rate: own}", "pw"),
+])
+def test_an_option_of_another_learner_is_refused_in_one_line(extra, owner, capsys):
+    with pytest.raises(UserError) as error:
+        load_sweep(["experiment=smoke", f"systems.extra=[{extra}]"])
+    message = str(error.value)
+    option = extra.rsplit(", ", 1)[1].split(":")[0]
+    assert message.startswith(f"systems.extra[0].{option}: an option of {owner}"), message
+    assert "\n" not in message
+    assert sweep_entry.main(["--dry-run", "experiment=smoke", f"systems.extra=[{extra}]"]) == \
+        EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"systems.extra[0].{option}" in err, err
+
+
+def test_an_explicit_system_may_set_its_own_learners_options():
+    sweep = load_sweep(["experiment=smoke",
+                        "systems.extra=[{algorithm: pw, lam: 0.8, beta: 0.0, cutoff: 0.001}]"])
+    extra = next(s for s in sweep.specs if (s.algorithm, s.lam) == ("pw", 0.8))
+    assert extra.option("cutoff") == 0.001 and extra.to_dict()["cutoff"] == 0.001
+    shared = next(s for s in sweep.specs if (s.algorithm, s.lam) == ("pw", 0.9))
+    assert shared.option("cutoff") == 0.01, "the systems-level value for the others"
 
 
 def test_run_key_is_stable_and_ignores_spelling():
@@ -75,7 +146,10 @@ def test_every_field_of_a_spec_changes_its_key(field):
     value = getattr(spec, field)
     changed = {bool: lambda v: not v, int: lambda v: v + 1, float: lambda v: v / 2 + 0.01,
                str: lambda v: v + "x", tuple: lambda v: (v[0] + 1, v[1]),
-               type(None): lambda v: (2, 2) if "maze" in field else 0.5}[type(value)](value)
+               type(None): lambda v: (2, 2) if "maze" in field else 0.5}[type(value)] \
+        if field != "options" else lambda v: tuple((k, x / 2 if isinstance(x, float) else x)
+                                                   for k, x in v)
+    changed = changed(value)
     other = dataclasses.replace(spec, **{field: changed})
     assert other.key != spec.key, f"{field} determines the result, so it must be in the key"
 

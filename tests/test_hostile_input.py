@@ -19,9 +19,11 @@ from conftest import assert_one_line_error, subprocess_env
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jobs.errors import EXIT_USAGE, UserError
-from jobs.run import sweep as sweep_mod
+from jobs import sweep as sweep_mod
+from jobs.errors import UserError
+from jobs.run.config import compose_config, load_sweep, resolve
 from jobs.run.grid import parse_sweep
+from jobs.vocab import EXIT_USAGE
 
 FAST = settings(max_examples=60, deadline=None, database=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture,
@@ -97,7 +99,7 @@ def test_a_user_config_dir_with_broken_yaml_fails_in_one_line(text, capsys, monk
 
 
 # --- the validator itself, on resolved configs mutated at random -----------------------------
-BASE = sweep_mod.resolve(sweep_mod.compose_config(["experiment=smoke"]))
+BASE = resolve(compose_config(["experiment=smoke"]))
 PATHS = [("maze", k) for k in BASE["maze"]] + [("run", k) for k in BASE["run"]] + [
     ("systems", k) for k in BASE["systems"]] + [("tracking", k) for k in BASE["tracking"]] + [
     ("cluster", k) for k in BASE["cluster"]] + [(k,) for k in BASE] + [("maze", "walls"), ("x",)]
@@ -134,7 +136,7 @@ def test_a_huge_grid_asks_for_confirmation(tmp_path, capsys, monkeypatch):
                      capsys, tmp_path)
     assert code == EXIT_USAGE
     with pytest.raises(UserError, match="confirm=true"):
-        sweep_mod.load_sweep(["experiment=smoke", "maze.count=5000", "max_runs=100"])
+        load_sweep(["experiment=smoke", "maze.count=5000", "max_runs=100"])
 
 
 # --- a handful through the real command line ---------------------------------------------------

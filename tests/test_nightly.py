@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jobs import schema
+from jobs import vocab
 from jobs.errors import UserError
 from jobs.ops import nightly
 from jobs.ops.nightly import Finding, Night, Options, compare
@@ -41,8 +41,8 @@ def row(system: str, total: float, cpu: float, n: int = 20, algorithm: str = "fa
     by one pattern (the same mazes are hard for every row and night), or as given."""
     totals = total * (1 + 0.05 * PATTERN[:n]) if totals is None else np.asarray(totals)
     cpus = cpu * (1 + 0.05 * PATTERN[:n]) if cpus is None else np.asarray(cpus)
-    samples = {schema.M_TOTAL: tuple((i, 0, float(v)) for i, v in enumerate(totals)),
-               schema.M_CPU: tuple((i, 0, float(v)) for i, v in enumerate(cpus))}
+    samples = {vocab.M_TOTAL: tuple((i, 0, float(v)) for i, v in enumerate(totals)),
+               vocab.M_CPU: tuple((i, 0, float(v)) for i, v in enumerate(cpus))}
     stat = lambda mean: Stat(mean, 0.1 * abs(mean), n)  # noqa: E731
     return Row(system=system, base_system=system, algorithm=algorithm, lam=lam, beta=0.2,
                n_runs=n, n_mazes=n, n_seeds=1, final=stat(40_000.0),
@@ -53,8 +53,8 @@ def row(system: str, total: float, cpu: float, n: int = 20, algorithm: str = "fa
 def scaled(r: Row, total: float = 1.0, cpu: float = 1.0, noise: float = 0.0) -> Row:
     """``r`` with every run's total times ``total`` (plus per-maze noise of that fraction)
     and CPU time times ``cpu``."""
-    totals = np.array([v for _, _, v in r.samples[schema.M_TOTAL]])
-    cpus = np.array([v for _, _, v in r.samples[schema.M_CPU]])
+    totals = np.array([v for _, _, v in r.samples[vocab.M_TOTAL]])
+    cpus = np.array([v for _, _, v in r.samples[vocab.M_CPU]])
     jitter = noise * np.random.default_rng(3).standard_normal(totals.size)
     return row(r.system, 0.0, 0.0, n=r.n_runs, algorithm=r.algorithm, lam=r.lam,
                totals=totals * (total + jitter), cpus=cpus * cpu)
@@ -213,8 +213,8 @@ def test_slow_mazes_shared_by_every_row_are_not_a_cpu_regression():
     slow = np.where(np.arange(20) % 5 == 0, 1.8, 1.0)
     now = night()
     now.rows[:] = [row(r.system, 0, 0, algorithm=r.algorithm, lam=r.lam,
-                       totals=[v for _, _, v in r.samples[schema.M_TOTAL]],
-                       cpus=np.array([v for _, _, v in r.samples[schema.M_CPU]])
+                       totals=[v for _, _, v in r.samples[vocab.M_TOTAL]],
+                       cpus=np.array([v for _, _, v in r.samples[vocab.M_CPU]])
                        * (slow if r.algorithm != "pw" else 1.0)) for r in now.rows]
     assert regressions(compare(now, night("before"), OPTS)) == []
 

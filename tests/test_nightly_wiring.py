@@ -328,10 +328,10 @@ def nightly_parents(stack: Stack) -> list:
 def summary_of(stack: Stack, run_id: str) -> str:
     from mlflow import MlflowClient
 
-    from jobs.ops.nightly import SUMMARY_ARTIFACT
+    from jobs.vocab import A_NIGHTLY_SUMMARY
 
     client = MlflowClient(tracking_uri=stack.tracking_uri)
-    return Path(client.download_artifacts(run_id, SUMMARY_ARTIFACT,
+    return Path(client.download_artifacts(run_id, A_NIGHTLY_SUMMARY,
                                           tempfile.mkdtemp(dir=stack.root))).read_text()
 
 
@@ -342,6 +342,7 @@ def explain(result: subprocess.CompletedProcess, stack: Stack) -> str:
 
 
 def test_three_nightlies_through_the_deployment(stack):
+    from jobs import vocab
     from jobs.ops import nightly
     from jobs.run.grid import TrackingOptions
     from jobs.run.tracking import Tracker
@@ -353,9 +354,9 @@ def test_three_nightlies_through_the_deployment(stack):
     assert "succeeded" in first.stdout + first.stderr, "not run as a Ray job"
     (run1,) = nightly_parents(stack)
     tags = run1.data.tags
-    assert tags[nightly.schema.TAG_NIGHTLY] == "2026-01-01"
-    assert tags[nightly.TAG_NIGHTLY_STATUS] == "ok"
-    assert tags[nightly.TAG_NIGHTLY_BASELINE] == "paper"
+    assert tags[vocab.TAG_NIGHTLY] == "2026-01-01"
+    assert tags[vocab.TAG_NIGHTLY_STATUS] == "ok"
+    assert tags[vocab.TAG_NIGHTLY_BASELINE] == "paper"
     assert summary_of(stack, run1.info.run_id).startswith("# Nightly 2026-01-01: OK")
     assert_stored_in_postgres_and_the_artifact_dir(stack, run1.info.run_id)
 
@@ -364,8 +365,8 @@ def test_three_nightlies_through_the_deployment(stack):
     assert second.returncode == 0, explain(second, stack)
     run1, run2 = nightly_parents(stack)
     assert f"will compare with nightly {run1.info.run_id}" in second.stdout, explain(second, stack)
-    assert run2.data.tags[nightly.TAG_NIGHTLY_BASELINE] == run1.info.run_id
-    assert run2.data.tags[nightly.TAG_NIGHTLY_STATUS] == "ok"
+    assert run2.data.tags[vocab.TAG_NIGHTLY_BASELINE] == run1.info.run_id
+    assert run2.data.tags[vocab.TAG_NIGHTLY_STATUS] == "ok"
     summary = summary_of(stack, run2.info.run_id)
     assert f"nightly `{run1.info.run_id}`" in summary, summary
     before = nightly.night_from_store(stack.tracking_uri, run1.info.run_id)
@@ -381,8 +382,8 @@ def test_three_nightlies_through_the_deployment(stack):
     assert "REGRESSION" in third.stdout and re.search(r"total performance of .+ moved",
                                                       third.stdout), explain(third, stack)
     run3 = nightly_parents(stack)[-1]
-    assert run3.data.tags[nightly.TAG_NIGHTLY_STATUS] == "regression"
-    assert run3.data.tags[nightly.TAG_NIGHTLY_BASELINE] == run2.info.run_id
+    assert run3.data.tags[vocab.TAG_NIGHTLY_STATUS] == "regression"
+    assert run3.data.tags[vocab.TAG_NIGHTLY_BASELINE] == run2.info.run_id
     assert summary_of(stack, run3.info.run_id).startswith("# Nightly 2026-01-03: REGRESSION")
     # ... and a regressed nightly is nobody's baseline: the next compares with night 2
     tracker = Tracker(TrackingOptions(uri=stack.tracking_uri, store_dir=str(stack.work),

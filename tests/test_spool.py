@@ -7,7 +7,7 @@ import subprocess
 import time
 from types import SimpleNamespace
 
-from jobs import schema
+from jobs import vocab
 from jobs.run import spool, tracking
 
 
@@ -39,17 +39,17 @@ def test_another_hosts_driver_or_no_driver_is_not_ours_to_judge():
 def test_one_poll_looks_up_each_holders_sweep_once():
     now = time.time()
     sweep = SimpleNamespace(
-        info=SimpleNamespace(status=tracking.RUNNING, start_time=now * 1000),
-        data=SimpleNamespace(tags={tracking.TAG_DRIVER: "elsewhere.invalid:1",
-                                   tracking.TAG_HEARTBEAT: f"{now:.0f}"}))
+        info=SimpleNamespace(status=vocab.RUNNING, start_time=now * 1000),
+        data=SimpleNamespace(tags={vocab.TAG_DRIVER: "elsewhere.invalid:1",
+                                   vocab.TAG_HEARTBEAT: f"{now:.0f}"}))
     asked = []
     tracker = tracking.Tracker.__new__(tracking.Tracker)  # no store: only its client is used
     tracker._client = SimpleNamespace(get_run=lambda run_id: asked.append(run_id) or sweep)
-    claim = SimpleNamespace(info=SimpleNamespace(status=tracking.RUNNING),
-                            data=SimpleNamespace(tags={schema.TAG_PARENT: "rival"}))
+    lease = SimpleNamespace(info=SimpleNamespace(status=vocab.RUNNING),
+                            data=SimpleNamespace(tags={vocab.TAG_PARENT: "rival"}))
     parents = {}
-    assert all(tracker.claim_live(claim, parents) for _ in range(3)), "a live claim was lost"
+    assert all(tracker.lease_live(lease, parents) for _ in range(3)), "a live lease was lost"
     assert asked == ["rival"], f"one poll asked for the holder's sweep {len(asked)} times"
-    sweep.data.tags[tracking.TAG_HEARTBEAT] = f"{now - 10 * tracking.LEASE_S:.0f}"
-    assert tracker.claim_live(claim, parents), "an answer of this poll was not kept"
-    assert not tracker.claim_live(claim), "a claim whose driver fell silent is still live"
+    sweep.data.tags[vocab.TAG_HEARTBEAT] = f"{now - 10 * vocab.LEASE_S:.0f}"
+    assert tracker.lease_live(lease, parents), "an answer of this poll was not kept"
+    assert not tracker.lease_live(lease), "a lease whose driver fell silent is still live"

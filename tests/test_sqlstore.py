@@ -11,9 +11,9 @@ import sqlite3
 import pytest
 from conftest import SMOKE
 
-from jobs import schema
+from jobs import vocab
 from jobs.run import sqlstore, tracking
-from jobs.run import sweep as sweep_mod
+from jobs.run.config import load_sweep
 
 NOW = 1_700_000_000_000
 
@@ -32,9 +32,8 @@ def payload(n_blocks: int = 4, bad: bool = False) -> dict:
 @pytest.fixture
 def trackers(tmp_store, monkeypatch):
     """(the client API's tracker, sqlstore's tracker) on one store, clocks fixed."""
-    monkeypatch.setattr(tracking, "_now_ms", lambda: NOW)
-    monkeypatch.setattr(sqlstore, "_now_ms", lambda: NOW + 5)
-    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides])
+    monkeypatch.setattr(vocab, "now_ms", lambda: NOW)  # the one clock of tracking and sqlstore
+    sweep = load_sweep([*SMOKE, *tmp_store.overrides])
     fast = tracking.Tracker(sweep.tracking)
     fast.ensure_experiment()
     assert fast.sql is not None, "the default SQLite store takes the one-transaction path"
@@ -70,7 +69,7 @@ def normalized(db: str, run_id: str, other_id: str) -> dict[str, list]:
 
 
 def db_path(tracker) -> str:
-    return tracker.uri[len("sqlite:///"):]
+    return str(vocab.sqlite_path(tracker.uri))
 
 
 def test_a_finished_child_run_is_the_same_rows_as_through_the_client(trackers):
@@ -154,7 +153,7 @@ def test_bulk_curves_are_what_get_metric_history_returns(trackers):
         ids.append(run_id)
     ids.append(fast.start_child(specs[3], parent, {}))  # no curves at all
     store = sqlstore.sql_store(fast.client)
-    for key in (schema.C_REWARD, schema.C_CPU):
+    for key in (vocab.C_REWARD, vocab.C_CPU):
         bulk = sqlstore.curves(store, ids, key, chunk=2)
         assert all(bulk.get(run_id) for run_id in ids[:3]), f"no {key} read back"
         for run_id in ids:
@@ -174,7 +173,7 @@ def test_child_runs_are_what_search_runs_returns(trackers):
             fast.finish_child(run_id, spec, payload(bad=i == 3), attempts=1)
         elif i == 2:
             fast.client.delete_run(run_id)  # a deleted run is no child any more
-    query = f"tags.`{schema.TAG_PARENT}` = '{parent}'"
+    query = f"tags.`{vocab.TAG_PARENT}` = '{parent}'"
     expected = slow.client.search_runs([slow.experiment_id], query, max_results=1000,
                                        order_by=["attributes.start_time ASC"])
     got = sqlstore.child_runs(sqlstore.sql_store(fast.client), fast.experiment_id, parent)
@@ -190,7 +189,7 @@ def test_experiment_opens_on_runs_in_mlflow_ui(tmp_store):
     """MLflow 3's UI shows an experiment without mlflow.experimentKind in its GenAI view,
     runs hidden; the sweep's experiment carries the kind that opens it on the runs table,
     also when the experiment was created elsewhere without it."""
-    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides])
+    sweep = load_sweep([*SMOKE, *tmp_store.overrides])
     tracker = tracking.Tracker(sweep.tracking)
     exp_id = tracker.ensure_experiment()
     tags = tracker.client.get_experiment(exp_id).tags

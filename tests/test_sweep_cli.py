@@ -8,8 +8,8 @@ import socket
 import pytest
 from conftest import SMOKE, assert_one_line_error, free_port, run_cli, subprocess_env
 
-from jobs.errors import EXIT_USAGE
-from jobs.run import sweep as sweep_mod
+from jobs import sweep as sweep_mod
+from jobs.vocab import EXIT_USAGE
 
 BAD_INPUT = [
     (["foo=1"], ["foo"]),

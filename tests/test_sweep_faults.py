@@ -12,10 +12,12 @@ import pytest
 from conftest import SMOKE, runs_in, start_cli, wait_for
 from fault_workers import FaultyWorker, set_faults
 
-from jobs import schema
-from jobs.errors import EXIT_RUNS_FAILED, cli_errors
-from jobs.run import sweep as sweep_mod
-from jobs.run.tracking import TAG_ATTEMPTS, TAG_ERROR
+from jobs import sweep as sweep_mod
+from jobs import vocab
+from jobs.cli import cli_errors
+from jobs.run import sweep as driver
+from jobs.run.config import load_sweep
+from jobs.vocab import EXIT_RUNS_FAILED, TAG_ATTEMPTS, TAG_ERROR
 
 pytestmark = pytest.mark.usefixtures("ray_local")
 
@@ -23,24 +25,24 @@ pytestmark = pytest.mark.usefixtures("ray_local")
 def statuses(uri: str) -> dict[str, list[str]]:
     """run key -> statuses of its child runs."""
     out: dict[str, list[str]] = {}
-    for run in runs_in(uri, role=schema.ROLE_POINT):
-        out.setdefault(run.data.tags[schema.TAG_RUN_KEY], []).append(run.info.status)
+    for run in runs_in(uri, role=vocab.ROLE_POINT):
+        out.setdefault(run.data.tags[vocab.TAG_RUN_KEY], []).append(run.info.status)
     return out
 
 
 def test_failing_run_is_retried_then_failed_and_the_rest_finish(tmp_store, capsys):
-    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides, "max_retries=2"])
+    sweep = load_sweep([*SMOKE, *tmp_store.overrides, "max_retries=2"])
     broken, flaky = sweep.specs[1], sweep.specs[4]
     set_faults(raise_always=[broken.key], raise_once=[flaky.key])
-    code = cli_errors(lambda _: sweep_mod.run_sweep(sweep, worker_cls=FaultyWorker), [],
+    code = cli_errors(lambda _: driver.run_sweep(sweep, worker_cls=FaultyWorker), [],
                       sweep_mod.PROG)
     err = capsys.readouterr().err
     assert code == EXIT_RUNS_FAILED, "a sweep with a failed run must exit non-zero"
     assert broken.label() in err and "injected failure" in err, f"must list the failure: {err}"
     assert flaky.label() not in err, "a run that succeeded on retry is not a failure"
 
-    runs = {r.data.tags[schema.TAG_RUN_KEY]: r
-            for r in runs_in(tmp_store.uri, role=schema.ROLE_POINT)}
+    runs = {r.data.tags[vocab.TAG_RUN_KEY]: r
+            for r in runs_in(tmp_store.uri, role=vocab.ROLE_POINT)}
     assert runs[broken.key].info.status == "FAILED"
     assert "injected failure" in runs[broken.key].data.tags[TAG_ERROR]
     assert runs[broken.key].data.tags[TAG_ATTEMPTS] == "3", "1 try + max_retries=2 retries"
@@ -49,27 +51,27 @@ def test_failing_run_is_retried_then_failed_and_the_rest_finish(tmp_store, capsy
     assert runs[flaky.key].data.tags[TAG_ATTEMPTS] == "2"
     others = [s for s in sweep.specs if s.key != broken.key]
     assert all(runs[s.key].info.status == "FINISHED" for s in others), "the others finish"
-    parent = runs_in(tmp_store.uri, role=schema.ROLE_SWEEP)[0]
+    parent = runs_in(tmp_store.uri, role=vocab.ROLE_SWEEP)[0]
     assert parent.info.status == "FAILED" and parent.data.metrics["runs_failed"] == 1
 
     set_faults()  # fixed: the next invocation redoes only the failed point
-    assert sweep_mod.run_sweep(sweep, worker_cls=FaultyWorker) == 0
+    assert driver.run_sweep(sweep, worker_cls=FaultyWorker) == 0
     after = statuses(tmp_store.uri)
     assert sorted(after[broken.key]) == ["FAILED", "FINISHED"], after[broken.key]
     assert all(after[s.key] == ["FINISHED"] for s in others), "finished runs are not redone"
 
 
 def test_dead_worker_is_replaced_and_its_run_redone(tmp_store):
-    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides, "seeds=[1]"])
+    sweep = load_sweep([*SMOKE, *tmp_store.overrides, "seeds=[1]"])
     victim = sweep.specs[3]
     set_faults(exit_once=[victim.key])
-    assert sweep_mod.run_sweep(sweep, worker_cls=FaultyWorker) == 0
+    assert driver.run_sweep(sweep, worker_cls=FaultyWorker) == 0
     assert statuses(tmp_store.uri) == {s.key: ["FINISHED"] for s in sweep.specs}, \
         "every point must finish exactly once despite the worker's death"
-    parent = runs_in(tmp_store.uri, role=schema.ROLE_SWEEP)[0]
+    parent = runs_in(tmp_store.uri, role=vocab.ROLE_SWEEP)[0]
     assert parent.data.metrics["worker_deaths"] >= 1, "the death must be noticed"
-    victim_run = [r for r in runs_in(tmp_store.uri, role=schema.ROLE_POINT)
-                  if r.data.tags[schema.TAG_RUN_KEY] == victim.key][0]
+    victim_run = [r for r in runs_in(tmp_store.uri, role=vocab.ROLE_POINT)
+                  if r.data.tags[vocab.TAG_RUN_KEY] == victim.key][0]
     assert int(victim_run.data.tags[TAG_ATTEMPTS]) >= 2, "the victim was run again"
 
 
@@ -111,7 +113,7 @@ def check_interrupted(uri: str, out: str, err: str, code: int, expected: int) ->
     now = statuses(uri)
     assert "RUNNING" not in [s for v in now.values() for s in v], \
         f"no child run may be left RUNNING: {now}"
-    newest = max(runs_in(uri, role=schema.ROLE_SWEEP), key=lambda r: r.info.start_time)
+    newest = max(runs_in(uri, role=vocab.ROLE_SWEEP), key=lambda r: r.info.start_time)
     assert newest.info.status == "KILLED", "the interrupted sweep's parent is KILLED"
     return {k for k, v in now.items() if "FINISHED" in v}
 
@@ -120,12 +122,12 @@ def test_interrupt_marks_in_flight_killed_and_the_next_invocation_resumes(tmp_pa
     store = tmp_path / "qlambda-runs"
     args = [*LONG, f"tracking.store_dir={store}"]
     uri = f"sqlite:///{store / 'mlflow.db'}"
-    keys = set(sweep_mod.load_sweep(args).keys)
+    keys = set(load_sweep(args).keys)
 
     out, err, code = interrupt(args, tmp_path, uri, "ctrl-c", after=0)
     first = check_interrupted(uri, out, err, code, 130)
     assert first and len(first) < len(keys), "some runs finished and are kept, not all"
-    first_ids = {r.info.run_id for r in runs_in(uri, role=schema.ROLE_POINT)
+    first_ids = {r.info.run_id for r in runs_in(uri, role=vocab.ROLE_POINT)
                  if r.info.status == "FINISHED"}
 
     out, err, code = interrupt(args, tmp_path, uri, "sigterm", after=len(first))
@@ -139,5 +141,5 @@ def test_interrupt_marks_in_flight_killed_and_the_next_invocation_resumes(tmp_pa
     finished = [k for k, v in statuses(uri).items() for s in v if s == "FINISHED"]
     assert sorted(finished) == sorted(keys), "every grid point FINISHED exactly once"
     assert f"{len(keys) - len(second)} finished, {len(second)} skipped" in out, out
-    assert first_ids <= {r.info.run_id for r in runs_in(uri, role=schema.ROLE_POINT)
+    assert first_ids <= {r.info.run_id for r in runs_in(uri, role=vocab.ROLE_POINT)
                          if r.info.status == "FINISHED"}, "the first runs were kept as they were"

@@ -18,9 +18,12 @@ import ray
 from conftest import PYTHONPATH, SMOKE, assert_store_holds_grid
 from fault_workers import FaultyWorker, set_faults, starting_pids
 
-from jobs.errors import EXIT_INTERNAL, cli_errors
+from jobs import sweep as sweep_mod
+from jobs.cli import cli_errors
 from jobs.run import executor
-from jobs.run import sweep as sweep_mod
+from jobs.run import sweep as driver
+from jobs.run.config import load_sweep
+from jobs.vocab import EXIT_INTERNAL
 
 START_DELAY_S = 2.0  # each actor takes this long to start: the kill lands while we wait
 DETECT_S = 5.0  # a dead raylet must be noticed within this
@@ -79,11 +82,11 @@ def private_ray(monkeypatch, tmp_path):
 
 def sweep_with_kills(tmp_store, times: int, capsys):
     set_faults(start_delay_s=START_DELAY_S)
-    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides, "cluster.num_cpus=2"])
+    sweep = load_sweep([*SMOKE, *tmp_store.overrides, "cluster.num_cpus=2"])
     killer = Killer(times)
     killer.start()
     try:
-        code = cli_errors(lambda _: sweep_mod.run_sweep(sweep, worker_cls=FaultyWorker), [],
+        code = cli_errors(lambda _: driver.run_sweep(sweep, worker_cls=FaultyWorker), [],
                           sweep_mod.PROG)
         ended = time.monotonic()
     finally:

@@ -10,17 +10,20 @@ import sys
 import pytest
 from conftest import SMOKE, runs_in
 
-from jobs import schema
-from jobs.errors import EXIT_ABORTED, cli_errors
-from jobs.run import sweep as sweep_mod
+from jobs import sweep as sweep_mod
+from jobs import vocab
+from jobs.cli import cli_errors
+from jobs.run import sweep as driver
 from jobs.run import tracking
+from jobs.run.config import load_sweep
+from jobs.vocab import EXIT_ABORTED
 
 pytestmark = pytest.mark.usefixtures("ray_local")
 
 
 def test_unrecorded_result_is_spooled_and_recorded_by_the_next_sweep(tmp_store, monkeypatch,
                                                                       capsys):
-    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides, "tracking.retry_timeout_s=0"])
+    sweep = load_sweep([*SMOKE, *tmp_store.overrides, "tracking.retry_timeout_s=0"])
     real = tracking.Tracker.finish_child
     calls = []
 
@@ -31,7 +34,7 @@ def test_unrecorded_result_is_spooled_and_recorded_by_the_next_sweep(tmp_store, 
         return real(self, run_id, spec, payload, attempts)
 
     monkeypatch.setattr(tracking.Tracker, "finish_child", store_goes_away)
-    code = cli_errors(lambda _: sweep_mod.run_sweep(sweep), [], sweep_mod.PROG)
+    code = cli_errors(lambda _: driver.run_sweep(sweep), [], sweep_mod.PROG)
     err = capsys.readouterr().err
     assert code == EXIT_ABORTED, f"a sweep that cannot record must abort: {err}"
     spools = list((tmp_store.dir / "spool").glob("*.jsonl"))
@@ -41,22 +44,22 @@ def test_unrecorded_result_is_spooled_and_recorded_by_the_next_sweep(tmp_store, 
         "an aborted sweep leaves no run claiming to run"
 
     monkeypatch.setattr(tracking.Tracker, "finish_child", real)
-    assert sweep_mod.run_sweep(sweep) == 0
+    assert driver.run_sweep(sweep) == 0
     out = capsys.readouterr().out
     assert "recorded 1 result(s) left unrecorded" in out, out
     assert "3 finished, 3 skipped" in out, "2 recorded + 1 replayed are skipped, not recomputed"
-    finished = [r for r in runs_in(tmp_store.uri, role=schema.ROLE_POINT)
+    finished = [r for r in runs_in(tmp_store.uri, role=vocab.ROLE_POINT)
                 if r.info.status == "FINISHED"]
-    assert sorted(r.data.tags[schema.TAG_RUN_KEY] for r in finished) == sorted(sweep.keys), \
+    assert sorted(r.data.tags[vocab.TAG_RUN_KEY] for r in finished) == sorted(sweep.keys), \
         "every grid point FINISHED exactly once"
     assert not list((tmp_store.dir / "spool").glob("*.jsonl")), "a delivered spool is removed"
-    replayed = [r for r in finished if r.data.tags[schema.TAG_RUN_KEY] == lost_key][0]
-    assert schema.M_FINAL in replayed.data.metrics and \
-        replayed.data.tags[schema.TAG_PARENT], "the replayed run is complete"
+    replayed = [r for r in finished if r.data.tags[vocab.TAG_RUN_KEY] == lost_key][0]
+    assert vocab.M_FINAL in replayed.data.metrics and \
+        replayed.data.tags[vocab.TAG_PARENT], "the replayed run is complete"
 
 
 def test_sweep_left_running_by_a_dead_driver_is_marked_killed(tmp_store):
-    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides, "maze.count=1"])
+    sweep = load_sweep([*SMOKE, *tmp_store.overrides, "maze.count=1"])
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True).stdout.strip()
     tracker = tracking.Tracker(sweep.tracking)
@@ -64,12 +67,12 @@ def test_sweep_left_running_by_a_dead_driver_is_marked_killed(tmp_store):
     import socket
 
     parent = tracker.client.create_run(tracker.experiment_id, tags={
-        schema.TAG_ROLE: schema.ROLE_SWEEP, tracking.TAG_DRIVER: f"{socket.gethostname()}:{dead}"})
+        vocab.TAG_ROLE: vocab.ROLE_SWEEP, vocab.TAG_DRIVER: f"{socket.gethostname()}:{dead}"})
     child = tracker.start_child(sweep.specs[0], parent.info.run_id, {})
-    assert sweep_mod.run_sweep(sweep) == 0
+    assert driver.run_sweep(sweep) == 0
     client = tmp_store.client()
     assert client.get_run(parent.info.run_id).info.status == "KILLED"
     assert client.get_run(child).info.status == "KILLED"
-    finished = [r.data.tags[schema.TAG_RUN_KEY] for r in runs_in(tmp_store.uri,
-                role=schema.ROLE_POINT) if r.info.status == "FINISHED"]
+    finished = [r.data.tags[vocab.TAG_RUN_KEY] for r in runs_in(tmp_store.uri,
+                role=vocab.ROLE_POINT) if r.info.status == "FINISHED"]
     assert sorted(finished) == sorted(sweep.keys), "its grid points are done by the new sweep"

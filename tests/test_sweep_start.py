@@ -13,12 +13,16 @@ from conftest import SMOKE, assert_one_line_error, runs_in
 from fault_workers import FaultyWorker, set_faults
 
 import qlambda
-from jobs import schema
-from jobs.errors import EXIT_INTERNAL, SetupError, cli_errors
+from jobs import sweep as sweep_mod
+from jobs import vocab
+from jobs.cli import cli_errors
+from jobs.errors import SetupError
 from jobs.ops import bench_sweep
 from jobs.run import executor
-from jobs.run import sweep as sweep_mod
+from jobs.run import sweep as driver
+from jobs.run.config import load_sweep
 from jobs.run.worker import learners_of
+from jobs.vocab import EXIT_INTERNAL
 
 COMPILE_ERROR = "numba 0.0 could not compile the pw kernel: Failed in nopython mode pipeline"
 
@@ -34,7 +38,7 @@ def test_a_kernel_that_does_not_compile_in_the_driver_is_one_line_and_exit_3(
     err = capsys.readouterr().err
     assert code == EXIT_INTERNAL, f"a kernel that does not compile must exit 3, got {code}: {err}"
     assert_one_line_error(err, "numba 0.0", "pw kernel")
-    assert not runs_in(tmp_store.uri, role=schema.ROLE_SWEEP), "no parent run may be created"
+    assert not runs_in(tmp_store.uri, role=vocab.ROLE_SWEEP), "no parent run may be created"
 
 
 def test_the_driver_says_it_compiles_and_how_long(monkeypatch, capsys):
@@ -44,16 +48,16 @@ def test_the_driver_says_it_compiles_and_how_long(monkeypatch, capsys):
         return 41.2
 
     monkeypatch.setattr(qlambda, "warm_up", slow)
-    assert sweep_mod.compile_kernels([("q", {})]) == 41.2
+    assert driver.compile_kernels([("q", {})]) == 41.2
     err = capsys.readouterr().err
     assert err == "compiling kernels (once per code version): q, fast, pw ... 41 s\n", err
     monkeypatch.setattr(qlambda, "warm_up", lambda *a, **k: 0.0)
-    sweep_mod.compile_kernels([("q", {})])
+    driver.compile_kernels([("q", {})])
     assert capsys.readouterr().err == "", "kernels loaded from the cache: nothing to say"
 
 
 def test_the_grid_learners_are_its_kernel_modules():
-    table1 = sweep_mod.load_sweep([])
+    table1 = load_sweep([])
     assert sorted(name for name, _ in learners_of(table1.specs)) == ["fast", "pw", "q"], \
         "Table 1 needs the q, fast and pw kernels, each once"
 
@@ -69,7 +73,7 @@ def test_a_local_ray_that_does_not_start_is_tried_once_more_then_reported(monkey
 
     monkeypatch.setattr(executor.ray, "init", init)
     monkeypatch.setattr(executor.ray, "shutdown", lambda: None)  # a test's Ray may be up
-    cluster = executor.RayCluster(sweep_mod.load_sweep(SMOKE).cluster)
+    cluster = executor.RayCluster(load_sweep(SMOKE).cluster)
     with pytest.raises(SetupError) as raised:
         cluster._start_local()
     message = str(raised.value)
@@ -91,7 +95,7 @@ def test_a_local_ray_that_does_not_start_is_tried_once_more_then_reported(monkey
 
 
 def test_longest_runs_go_first():
-    table1 = sweep_mod.load_sweep([])
+    table1 = load_sweep([])
     # Table 1's measured CPU per run (README): Q < Fast (any lambda) < PW, growing with lambda
     order = ["Q-learning", "Fast Q(0.5)", "PW Q(0.5)", "PW Q(0.7)", "PW Q(0.9)",
              "PW Q(0.95)", "PW Q(0.99)"]
@@ -112,9 +116,9 @@ def test_bench_sweep_efficiency_is_run_cpu_over_workers_times_the_run_phase():
 # --- on the module's local Ray (tests/conftest.py: ray_local) -----------------------------------
 def test_a_kernel_that_does_not_compile_in_a_worker_is_one_line_and_exit_3(
         ray_local, tmp_store, capsys):
-    sweep = sweep_mod.load_sweep([*SMOKE, *tmp_store.overrides])
+    sweep = load_sweep([*SMOKE, *tmp_store.overrides])
     set_faults(compile_error="pw")
-    code = cli_errors(lambda _: sweep_mod.run_sweep(sweep, worker_cls=FaultyWorker), [],
+    code = cli_errors(lambda _: driver.run_sweep(sweep, worker_cls=FaultyWorker), [],
                       sweep_mod.PROG)
     err = capsys.readouterr().err
     assert code == EXIT_INTERNAL, f"a worker's compile error must exit 3, got {code}: {err}"
@@ -130,10 +134,10 @@ def test_a_slow_warm_up_is_not_bounded_by_the_start_timeout(ray_local, tmp_path,
     cluster.start_timeout_s, and must not fail for it."""
     set_faults()
     store = [*SMOKE, f"tracking.store_dir={tmp_path}"]
-    assert sweep_mod.run_sweep(sweep_mod.load_sweep(store), worker_cls=FaultyWorker) == 0
+    assert driver.run_sweep(load_sweep(store), worker_cls=FaultyWorker) == 0
     set_faults(warm_delay_s=3.0)
-    second = sweep_mod.load_sweep([*store, "rerun=true", "cluster.start_timeout_s=1"])
-    assert sweep_mod.run_sweep(second, worker_cls=FaultyWorker) == 0, \
+    second = load_sweep([*store, "rerun=true", "cluster.start_timeout_s=1"])
+    assert driver.run_sweep(second, worker_cls=FaultyWorker) == 0, \
         "a warm-up longer than cluster.start_timeout_s failed the sweep"
     err = capsys.readouterr().err
     assert re.search(r"workers loading kernels \.\.\. \d+ s", err), \

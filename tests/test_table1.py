@@ -28,7 +28,7 @@ from mlflow import MlflowClient
 from mlflow.entities import Metric, Param
 
 import qlambda
-from jobs import schema
+from jobs import vocab
 from jobs.report import table1
 from jobs.report.figure2 import Counts
 
@@ -54,7 +54,7 @@ def fake_counts() -> list[Counts]:
 def new_store(root: Path) -> tuple[str, MlflowClient, str]:
     uri = f"sqlite:///{root / 'mlflow.db'}"
     client = MlflowClient(tracking_uri=uri)
-    exp = client.create_experiment(schema.DEFAULT_EXPERIMENT,
+    exp = client.create_experiment(vocab.DEFAULT_EXPERIMENT,
                                    artifact_location=(root / "artifacts").as_uri())
     return uri, client, exp
 
@@ -62,12 +62,12 @@ def new_store(root: Path) -> tuple[str, MlflowClient, str]:
 def start_parent(client, exp, preset="smoke", code=CODE, expected=None) -> str:
     """A parent run as jobs.sweep starts one (``expected``: its param ``runs``)."""
     run_params = {"steps": STEPS}
-    tags = {schema.TAG_ROLE: schema.ROLE_SWEEP, schema.TAG_PRESET: preset,
-            schema.TAG_SWEEP_ID: f"sweep-{preset}", schema.TAG_CODE_VERSION: code,
-            schema.TAG_RESULTS_VERSION: str(qlambda.RESULTS_VERSION),
-            schema.TAG_GIT_COMMIT: "0" * 40}
+    tags = {vocab.TAG_ROLE: vocab.ROLE_SWEEP, vocab.TAG_PRESET: preset,
+            vocab.TAG_SWEEP_ID: f"sweep-{preset}", vocab.TAG_CODE_VERSION: code,
+            vocab.TAG_RESULTS_VERSION: str(qlambda.RESULTS_VERSION),
+            vocab.TAG_GIT_COMMIT: "0" * 40}
     if expected is not None:
-        run_params[schema.P_RUNS] = expected
+        run_params[vocab.P_RUNS] = expected
     run = client.create_run(exp, tags=tags, run_name=f"{preset}-sweep")
     client.log_batch(run.info.run_id, params=[Param(k, str(v)) for k, v in run_params.items()])
     return run.info.run_id
@@ -77,12 +77,12 @@ def record_point(client, exp, parent, algorithm, lam, beta, maze_index, seed, *,
                  status="FINISHED", code=CODE, results_version=None, result=None):
     """One child run with POINT_PARAMS, POINT_METRICS and CURVES; returns (run id, result)."""
     maze = qlambda.generate_maze(maze_index, size=SIZE, blocked=0.2, seed=0)
-    system = schema.system_name(algorithm, lam)
+    system = vocab.system_name(algorithm, lam)
     key = f"{algorithm}-{lam}-{beta}-{maze_index}-{seed}"
-    tags = {schema.TAG_PARENT: parent, schema.TAG_ROLE: schema.ROLE_POINT,
-            schema.TAG_RUN_KEY: key, schema.TAG_PRESET: "smoke", schema.TAG_SYSTEM: system,
-            schema.TAG_CODE_VERSION: code,
-            schema.TAG_RESULTS_VERSION: str(results_version or qlambda.RESULTS_VERSION)}
+    tags = {vocab.TAG_PARENT: parent, vocab.TAG_ROLE: vocab.ROLE_POINT,
+            vocab.TAG_RUN_KEY: key, vocab.TAG_PRESET: "smoke", vocab.TAG_SYSTEM: system,
+            vocab.TAG_CODE_VERSION: code,
+            vocab.TAG_RESULTS_VERSION: str(results_version or qlambda.RESULTS_VERSION)}
     run_id = client.create_run(exp, tags=tags, run_name=f"{system} maze {maze_index}").info.run_id
     params = dict(algorithm=algorithm, lam=lam, beta=beta, gamma=0.99, alpha0=1.0, cutoff=0.01,
                   rescale_threshold=1e-6, trace="accumulating", trace_floor=None,
@@ -90,19 +90,19 @@ def record_point(client, exp, parent, algorithm, lam, beta, maze_index, seed, *,
                   maze_seed=0, maze_size=SIZE, maze_blocked=0.2,
                   shortest_path=maze.shortest_path, steps=STEPS, seed=seed,
                   monitor_every=BLOCK, final_window=BLOCK)
-    assert set(params) == set(schema.POINT_PARAMS), "the fixture must log exactly POINT_PARAMS"
+    assert set(params) == set(vocab.POINT_PARAMS), "the fixture must log exactly POINT_PARAMS"
     client.log_batch(run_id, params=[Param(k, str(v)) for k, v in params.items()])
     if status == "FINISHED":
         result = result or qlambda.run_one(maze, algorithm, lam=lam, beta=beta, steps=STEPS,
                                            seed=seed, monitor_every=BLOCK, final_window=BLOCK)
         now = int(time.time() * 1000)
-        scalars = {schema.M_FINAL: result.final_performance,
-                   schema.M_TOTAL: result.total_performance, schema.M_CPU: result.cpu_time_s,
-                   schema.M_UPDATES_PER_STEP: result.updates / result.steps,
-                   schema.M_GOALS: result.goals, schema.M_OPTIMUM: maze.optimum(window=BLOCK)}
+        scalars = {vocab.M_FINAL: result.final_performance,
+                   vocab.M_TOTAL: result.total_performance, vocab.M_CPU: result.cpu_time_s,
+                   vocab.M_UPDATES_PER_STEP: result.updates / result.steps,
+                   vocab.M_GOALS: result.goals, vocab.M_OPTIMUM: maze.optimum(window=BLOCK)}
         metrics = [Metric(k, float(v), now, 0) for k, v in scalars.items()]
-        curves = {schema.C_REWARD: result.curve, schema.C_CUMULATIVE: np.cumsum(result.curve),
-                  schema.C_CPU: np.cumsum(result.cpu_curve)}
+        curves = {vocab.C_REWARD: result.curve, vocab.C_CUMULATIVE: np.cumsum(result.curve),
+                  vocab.C_CPU: np.cumsum(result.cpu_curve)}
         for name, values in curves.items():
             metrics += [Metric(name, float(v), now, int(s))
                         for s, v in zip(result.block_ends, values, strict=True)]
@@ -115,7 +115,7 @@ def record_point(client, exp, parent, algorithm, lam, beta, maze_index, seed, *,
 
 def listed(algorithm, lam, beta, maze, run_id, skipped=False) -> dict:
     """One entry of the parent's runs.json, as jobs.sweep writes it."""
-    entry = {"key": f"{algorithm}-{lam}-{beta}-{maze}-0", "system": schema.system_name(
+    entry = {"key": f"{algorithm}-{lam}-{beta}-{maze}-0", "system": vocab.system_name(
         algorithm, lam), "algorithm": algorithm, "lam": lam, "beta": beta, "maze_index": maze,
         "seed": 0}
     if run_id:
@@ -135,7 +135,7 @@ def store(tmp_path_factory):
             for seed in SEEDS:
                 run_id, result = record_point(client, exp, complete, algorithm, lam, beta,
                                               maze, seed)
-                results.setdefault(schema.system_name(algorithm, lam), []).append(result)
+                results.setdefault(vocab.system_name(algorithm, lam), []).append(result)
                 run_ids[(algorithm, maze, seed)] = run_id
     client.set_terminated(complete, "FINISHED")
 
@@ -147,7 +147,7 @@ def store(tmp_path_factory):
     listing = [listed("q", 0.0, 0.0, 0, run_ids[("q", 0, 0)], skipped=True),
                listed("q", 0.0, 0.0, 1, run_ids[("q", 1, 0)], skipped=True),
                listed("fast", 0.9, 0.2, 0, fast_id), listed("fast", 0.9, 0.2, 1, None)]
-    client.log_dict(resumed, {"sweep_id": "sweep-resumed", "runs": listing}, schema.A_RUNS)
+    client.log_dict(resumed, {"sweep_id": "sweep-resumed", "runs": listing}, vocab.A_RUNS)
     client.set_terminated(resumed, "KILLED")
 
     partial = start_parent(client, exp, expected=6)
@@ -172,7 +172,7 @@ def store(tmp_path_factory):
 @pytest.fixture(scope="module")
 def complete_report(store, tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    return table1.report_for_sweep(store["uri"], schema.DEFAULT_EXPERIMENT, store["complete"],
+    return table1.report_for_sweep(store["uri"], vocab.DEFAULT_EXPERIMENT, store["complete"],
                                    out_dir=out, counts=fake_counts())
 
 
@@ -266,28 +266,28 @@ def test_pngs_decode_to_real_pictures(complete_report):
 def test_artifacts_are_logged_to_the_parent_run(store, complete_report):
     client = store["client"]
     logged = {f.path: f.file_size for f in client.list_artifacts(store["complete"],
-                                                                 table1.ARTIFACT_DIR)}
+                                                                 vocab.A_REPORT_DIR)}
     for name in EXPECTED_FILES + ("table1.json",):
-        path = f"{table1.ARTIFACT_DIR}/{name}"
+        path = f"{vocab.A_REPORT_DIR}/{name}"
         assert logged.get(path, 0) > 0, f"{path} not logged to the parent run: {sorted(logged)}"
     tags = client.get_run(store["complete"]).data.tags
-    assert {"path": table1.MLFLOW_TABLE, "type": "table"} in json.loads(
+    assert {"path": vocab.A_TABLE, "type": "table"} in json.loads(
         tags["mlflow.loggedArtifacts"]), "log_table did not register the table for the UI"
-    assert tags[schema.TAG_CLAIMS] == json.loads(
+    assert tags[vocab.TAG_CLAIMS] == json.loads(
         complete_report.files["claims.json"].read_text())["summary"]
 
 
 def test_rebuilding_a_report_replaces_the_mlflow_table(store, complete_report, tmp_path):
     table1.report_for_sweep(store["uri"], None, store["complete"], out_dir=tmp_path,
                             counts=fake_counts())
-    local = store["client"].download_artifacts(store["complete"], table1.MLFLOW_TABLE, tmp_path)
+    local = store["client"].download_artifacts(store["complete"], vocab.A_TABLE, tmp_path)
     table = json.loads(Path(local).read_text())
     assert len(table["data"]) == 5, f"log_table appended instead of replacing: {table['data']}"
     assert "system" in table["columns"]
 
 
 def test_default_is_the_latest_sweep_of_the_experiment(store, tmp_path):
-    report = table1.report_for_sweep(store["uri"], schema.DEFAULT_EXPERIMENT, None,
+    report = table1.report_for_sweep(store["uri"], vocab.DEFAULT_EXPERIMENT, None,
                                      out_dir=tmp_path, log=False, counts=fake_counts(), echo=False)
     assert report.sweep.run_id == store["partial"], "the latest sweep was not picked"
     assert not report.logged and os.fspath(report) == str(tmp_path / "report.html")

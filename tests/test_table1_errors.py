@@ -13,8 +13,7 @@ from pathlib import Path
 import pytest
 from mlflow import MlflowClient
 
-from jobs import schema
-from jobs.report import table1
+from jobs import table1, vocab
 
 
 @pytest.fixture(scope="module")
@@ -23,17 +22,17 @@ def store(tmp_path_factory):
     root = tmp_path_factory.mktemp("errors")
     uri = f"sqlite:///{root / 'mlflow.db'}"
     client = MlflowClient(tracking_uri=uri)
-    exp = client.create_experiment(schema.DEFAULT_EXPERIMENT,
+    exp = client.create_experiment(vocab.DEFAULT_EXPERIMENT,
                                    artifact_location=(root / "artifacts").as_uri())
     client.create_experiment("no-sweeps", artifact_location=(root / "other").as_uri())
-    sweep_tags = {schema.TAG_ROLE: schema.ROLE_SWEEP, schema.TAG_PRESET: "smoke",
-                  schema.TAG_CODE_VERSION: "v", schema.TAG_RESULTS_VERSION: "1"}
+    sweep_tags = {vocab.TAG_ROLE: vocab.ROLE_SWEEP, vocab.TAG_PRESET: "smoke",
+                  vocab.TAG_CODE_VERSION: "v", vocab.TAG_RESULTS_VERSION: "1"}
     empty = client.create_run(exp, tags=sweep_tags).info.run_id
     failed = client.create_run(exp, tags=sweep_tags).info.run_id
     child = client.create_run(exp, tags={
-        schema.TAG_PARENT: failed, schema.TAG_ROLE: schema.ROLE_POINT,
-        schema.TAG_SYSTEM: "Q-learning", schema.TAG_CODE_VERSION: "v",
-        schema.TAG_RESULTS_VERSION: "1"}).info.run_id
+        vocab.TAG_PARENT: failed, vocab.TAG_ROLE: vocab.ROLE_POINT,
+        vocab.TAG_SYSTEM: "Q-learning", vocab.TAG_CODE_VERSION: "v",
+        vocab.TAG_RESULTS_VERSION: "1"}).info.run_id
     client.set_terminated(child, "FAILED")
     return dict(root=root, uri=uri, empty=empty, failed=failed, child=child)
 
@@ -41,9 +40,9 @@ def store(tmp_path_factory):
 def one_line_error(capsys, argv) -> str:
     code = table1.main(argv)
     captured = capsys.readouterr()
-    assert code == table1.EXIT_BAD_INPUT, f"exit {code} for {argv}: {captured}"
+    assert code == vocab.EXIT_USAGE, f"exit {code} for {argv}: {captured}"
     lines = captured.err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("table1: error: "), (
+    assert len(lines) == 1 and lines[0].startswith("python -m jobs.table1: error: "), (
         f"expected one error line, got: {captured.err!r}")
     assert "Traceback" not in captured.err
     return lines[0]
@@ -104,7 +103,7 @@ def test_unreachable_tracking_server_fails_fast_from_the_command_line(tmp_path):
                           env={**os.environ, "MLFLOW_TRACKING_URI": "",
                                "PYTHONPATH": str(Path(__file__).resolve().parent.parent)})
     took = time.monotonic() - started
-    assert done.returncode == table1.EXIT_BAD_INPUT, (done.returncode, done.stderr)
+    assert done.returncode == vocab.EXIT_USAGE, (done.returncode, done.stderr)
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot reach MLflow tracking server" in lines[0], done.stderr
     assert took < 60, f"an unreachable server took {took:.0f} s to report"

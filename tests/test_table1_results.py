@@ -3,22 +3,22 @@ and which grid points it must report as missing."""
 
 from __future__ import annotations
 
-from jobs import schema
+from jobs import vocab
 from jobs.report import results
 from jobs.report.results import Point, Sweep
 
 SWEEP = Sweep(tracking_uri="sqlite:///x", experiment_id="1", experiment_name="qlambda",
               run_id="parent", run_name="p", status="FINISHED", start_time=0,
-              tags={schema.TAG_CODE_VERSION: "v1", schema.TAG_RESULTS_VERSION: "1"},
-              params={schema.P_RUNS: "4"})
+              tags={vocab.TAG_CODE_VERSION: "v1", vocab.TAG_RESULTS_VERSION: "1"},
+              params={vocab.P_RUNS: "4"})
 
 
 def point(run_id, algorithm="fast", lam=0.9, beta=0.2, maze=0, seed=0, *, status="FINISHED",
           code="v1", results_version="1", key=None, start=0, reused=False) -> Point:
-    system = schema.system_name(algorithm, lam)
+    system = vocab.system_name(algorithm, lam)
     params = {"algorithm": algorithm, "lam": str(lam), "beta": str(beta), "gamma": "0.99",
               "maze_index": str(maze), "seed": str(seed), "steps": "1000"}
-    metrics = {schema.M_FINAL: 1.0, schema.M_TOTAL: 2.0, schema.M_CPU: 0.1}
+    metrics = {vocab.M_FINAL: 1.0, vocab.M_TOTAL: 2.0, vocab.M_CPU: 0.1}
     return Point(run_id=run_id, status=status, system=system, row=system, algorithm=algorithm,
                  lam=lam, beta=beta, maze_index=maze, seed=seed,
                  run_key=key or f"{algorithm}{lam}{beta}{maze}{seed}", code_version=code,
@@ -59,10 +59,10 @@ def test_a_run_the_sweep_reused_counts_even_from_older_code():
 
 def test_a_run_without_a_table_metric_is_incomplete():
     broken = point("broken")
-    del broken.metrics[schema.M_CPU]
+    del broken.metrics[vocab.M_CPU]
     chosen = results.select([broken], SWEEP)
     assert not chosen.included
-    assert chosen.excluded[0].reason == f"incomplete: no metric {schema.M_CPU}"
+    assert chosen.excluded[0].reason == f"incomplete: no metric {vocab.M_CPU}"
 
 
 def test_of_two_runs_with_one_key_the_newer_counts():
@@ -86,7 +86,7 @@ def test_a_sweep_that_says_nothing_about_its_size_is_complete_when_nothing_is_le
 
 
 def test_a_failed_attempt_of_a_point_that_has_a_finished_run_is_listed_not_a_gap():
-    sweep = Sweep(**{**SWEEP.__dict__, "params": {schema.P_RUNS: "1"}})
+    sweep = Sweep(**{**SWEEP.__dict__, "params": {vocab.P_RUNS: "1"}})
     chosen = results.select([point("failed", key="k", status="FAILED"), point("ok", key="k")],
                             sweep)
     assert [p.run_id for p in chosen.included] == ["ok"]

@@ -8,7 +8,7 @@ import json
 from mlflow import MlflowClient
 from test_table1 import fake_counts, record_point, start_parent
 
-from jobs import schema
+from jobs import vocab
 from jobs.report import table1
 
 
@@ -24,10 +24,10 @@ def test_report_over_http_is_logged_through_the_artifact_proxy(mlflow_server, tm
                                      out_dir=tmp_path / "out", counts=fake_counts(), echo=False)
     assert report.sweep.run_id == parent and report.logged
     assert [r.system for r in report.rows] == ["Q-learning", "Fast Q(0.9)"]
-    logged = {f.path: f.file_size for f in client.list_artifacts(parent, table1.ARTIFACT_DIR)}
+    logged = {f.path: f.file_size for f in client.list_artifacts(parent, vocab.A_REPORT_DIR)}
     for name in ("report.html", "table1.csv", "table1.json", "fig4a.png", "readme.md"):
-        assert logged.get(f"{table1.ARTIFACT_DIR}/{name}", 0) > 0, f"{name}: {sorted(logged)}"
+        assert logged.get(f"{vocab.A_REPORT_DIR}/{name}", 0) > 0, f"{name}: {sorted(logged)}"
     tags = client.get_run(parent).data.tags
-    assert {"path": table1.MLFLOW_TABLE, "type": "table"} in json.loads(
+    assert {"path": vocab.A_TABLE, "type": "table"} in json.loads(
         tags["mlflow.loggedArtifacts"])
-    assert tags[schema.TAG_CLAIMS].endswith("N/A")
+    assert tags[vocab.TAG_CLAIMS].endswith("N/A")

@@ -20,8 +20,7 @@ from pathlib import Path
 import pytest
 from mlflow import MlflowClient
 
-from jobs import schema
-from jobs.report import table1
+from jobs import vocab
 
 REPO = Path(__file__).resolve().parent.parent
 SMOKE_ROWS = ["Q-learning", "Fast Q(0.9)", "PW Q(0.9)"]  # conf/systems/smoke.yaml
@@ -38,9 +37,9 @@ def sweep(store: Path, cwd: Path) -> subprocess.CompletedProcess:
 
 
 def sweeps_in(client: MlflowClient) -> list:
-    exp = client.get_experiment_by_name(schema.DEFAULT_EXPERIMENT)
+    exp = client.get_experiment_by_name(vocab.DEFAULT_EXPERIMENT)
     return client.search_runs([exp.experiment_id],
-                              f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}'",
+                              f"tags.`{vocab.TAG_ROLE}` = '{vocab.ROLE_SWEEP}'",
                               order_by=["attributes.start_time ASC"])
 
 
@@ -61,14 +60,14 @@ def smoke(tmp_path_factory):
 
 def expected_from_metrics(client, parent_id) -> dict[str, dict[str, list[float]]]:
     """Per system, each metric over the first sweep's FINISHED child runs, read here."""
-    exp = client.get_experiment_by_name(schema.DEFAULT_EXPERIMENT)
+    exp = client.get_experiment_by_name(vocab.DEFAULT_EXPERIMENT)
     children = client.search_runs([exp.experiment_id],
-                                  f"tags.`{schema.TAG_PARENT}` = '{parent_id}'")
+                                  f"tags.`{vocab.TAG_PARENT}` = '{parent_id}'")
     by_system: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for run in children:
         assert run.info.status == "FINISHED", run.info
-        for metric in (schema.M_FINAL, schema.M_TOTAL, schema.M_CPU):
-            by_system[run.data.tags[schema.TAG_SYSTEM]][metric].append(run.data.metrics[metric])
+        for metric in (vocab.M_FINAL, vocab.M_TOTAL, vocab.M_CPU):
+            by_system[run.data.tags[vocab.TAG_SYSTEM]][metric].append(run.data.metrics[metric])
     return by_system
 
 
@@ -80,9 +79,9 @@ def read_table(path: Path) -> dict[str, dict[str, str]]:
 def check_table(table, expected):
     assert list(table) == SMOKE_ROWS, f"rows: {list(table)}"
     for system, metrics in expected.items():
-        assert int(table[system]["n_runs"]) == len(metrics[schema.M_FINAL]) == 2, system
-        for column, metric in (("final", schema.M_FINAL), ("total", schema.M_TOTAL),
-                               ("cpu", schema.M_CPU)):
+        assert int(table[system]["n_runs"]) == len(metrics[vocab.M_FINAL]) == 2, system
+        for column, metric in (("final", vocab.M_FINAL), ("total", vocab.M_TOTAL),
+                               ("cpu", vocab.M_CPU)):
             values = metrics[metric]
             for stat, want in (("mean", statistics.fmean(values)),
                                ("std", statistics.stdev(values))):
@@ -108,14 +107,14 @@ def test_table_matches_the_child_runs_metrics(smoke):
 
 def test_every_artifact_is_logged_to_the_parent_run(smoke, tmp_path):
     client, first = smoke["client"], smoke["parents"][0]
-    logged = {f.path: f.file_size for f in client.list_artifacts(first, table1.ARTIFACT_DIR)}
+    logged = {f.path: f.file_size for f in client.list_artifacts(first, vocab.A_REPORT_DIR)}
     for name in ("table1.md", "table1.csv", "table1.tex", "table1.json", "claims.json",
                  "claims.md", "readme.md", "report.html", "fig4a.png", "fig4b.png", "fig2.png",
                  "cpu_by_lambda.png", "perf_by_lambda.png"):
-        assert logged.get(f"{table1.ARTIFACT_DIR}/{name}", 0) > 0, f"{name}: {sorted(logged)}"
-    local = client.download_artifacts(first, f"{table1.ARTIFACT_DIR}/table1.csv", tmp_path)
+        assert logged.get(f"{vocab.A_REPORT_DIR}/{name}", 0) > 0, f"{name}: {sorted(logged)}"
+    local = client.download_artifacts(first, f"{vocab.A_REPORT_DIR}/table1.csv", tmp_path)
     check_table(read_table(Path(local)), expected_from_metrics(client, first))
-    assert client.get_run(first).data.tags.get(schema.TAG_CLAIMS), "no verdicts tag"
+    assert client.get_run(first).data.tags.get(vocab.TAG_CLAIMS), "no verdicts tag"
 
 
 def test_a_resumed_sweep_reports_the_same_table_from_reused_runs(smoke):

@@ -25,11 +25,11 @@ from mlflow.entities import Metric, Param
 from test_table1 import fake_counts
 
 import qlambda
-from jobs import schema
+from jobs import vocab
 from jobs.provenance import code_version
 from jobs.report import table1
-from jobs.run.sweep import load_sweep
-from jobs.run.tracking import TAG_WORKER
+from jobs.run.config import load_sweep
+from jobs.vocab import TAG_WORKER
 
 OVERRIDES = ["experiment=smoke", "maze.count=5", "maze.size=8", "run.steps=3000",
              "run.monitor_every=500", "run.final_window=500"]
@@ -38,12 +38,12 @@ HOST = socket.gethostname()
 
 
 def start_parent(client, exp, code, config=None, name="sweep") -> str:
-    tags = {schema.TAG_ROLE: schema.ROLE_SWEEP, schema.TAG_PRESET: "smoke",
-            schema.TAG_SWEEP_ID: name, schema.TAG_CODE_VERSION: code,
-            schema.TAG_RESULTS_VERSION: str(qlambda.RESULTS_VERSION), "qlambda.host": HOST}
+    tags = {vocab.TAG_ROLE: vocab.ROLE_SWEEP, vocab.TAG_PRESET: "smoke",
+            vocab.TAG_SWEEP_ID: name, vocab.TAG_CODE_VERSION: code,
+            vocab.TAG_RESULTS_VERSION: str(qlambda.RESULTS_VERSION), "qlambda.host": HOST}
     run_id = client.create_run(exp, tags=tags, run_name=name).info.run_id
     if config is not None:
-        client.log_text(run_id, yaml.safe_dump(config), table1.CONFIG_ARTIFACT)
+        client.log_text(run_id, yaml.safe_dump(config), vocab.A_CONFIG)
     return run_id
 
 
@@ -51,20 +51,20 @@ def record(client, exp, parent, spec, code, host=HOST, total_offset=0.0) -> str:
     """One FINISHED child run of ``spec`` as the sweep records it (key, worker, metrics)."""
     maze = qlambda.generate_maze(**spec.maze_kwargs())
     result = qlambda.run_one(maze, **spec.run_kwargs())
-    tags = {schema.TAG_PARENT: parent, schema.TAG_ROLE: schema.ROLE_POINT,
-            schema.TAG_RUN_KEY: spec.key, schema.TAG_SYSTEM: spec.system,
-            schema.TAG_CODE_VERSION: code, TAG_WORKER: f"{host}:4242",
-            schema.TAG_RESULTS_VERSION: str(qlambda.RESULTS_VERSION)}
+    tags = {vocab.TAG_PARENT: parent, vocab.TAG_ROLE: vocab.ROLE_POINT,
+            vocab.TAG_RUN_KEY: spec.key, vocab.TAG_SYSTEM: spec.system,
+            vocab.TAG_CODE_VERSION: code, TAG_WORKER: f"{host}:4242",
+            vocab.TAG_RESULTS_VERSION: str(qlambda.RESULTS_VERSION)}
     run_id = client.create_run(exp, tags=tags).info.run_id
     params = {"algorithm": spec.algorithm, "lam": spec.lam, "beta": spec.beta,
               "maze_index": spec.maze_index, "seed": spec.seed, "steps": spec.steps}
     now = int(time.time() * 1000)
-    scalars = {schema.M_FINAL: result.final_performance,
-               schema.M_TOTAL: result.total_performance + total_offset,
-               schema.M_CPU: result.cpu_time_s, schema.M_OPTIMUM: maze.optimum(window=500),
-               schema.M_UPDATES_PER_STEP: result.updates_per_step}
+    scalars = {vocab.M_FINAL: result.final_performance,
+               vocab.M_TOTAL: result.total_performance + total_offset,
+               vocab.M_CPU: result.cpu_time_s, vocab.M_OPTIMUM: maze.optimum(window=500),
+               vocab.M_UPDATES_PER_STEP: result.updates_per_step}
     metrics = [Metric(k, float(v), now, 0) for k, v in scalars.items()]
-    metrics += [Metric(schema.C_CPU, float(v), now, int(s)) for s, v in
+    metrics += [Metric(vocab.C_CPU, float(v), now, int(s)) for s, v in
                 zip(result.block_ends, np.cumsum(result.cpu_curve), strict=True)]
     client.log_batch(run_id, metrics=metrics,
                      params=[Param(k, str(v)) for k, v in params.items()])
@@ -76,7 +76,7 @@ def make_store(root: Path, *, rerun_timings=False, code=None, q_host=HOST, tampe
     """A store whose sweep reused its 5 Q-learning runs from a sweep of OLD_CODE."""
     uri = f"sqlite:///{root / 'mlflow.db'}"
     client = MlflowClient(tracking_uri=uri)
-    exp = client.create_experiment(schema.DEFAULT_EXPERIMENT,
+    exp = client.create_experiment(vocab.DEFAULT_EXPERIMENT,
                                    artifact_location=(root / "artifacts").as_uri())
     grid = load_sweep(OVERRIDES + [f"rerun_timings={str(rerun_timings).lower()}"])
     old = start_parent(client, exp, OLD_CODE, name="old")
@@ -94,7 +94,7 @@ def make_store(root: Path, *, rerun_timings=False, code=None, q_host=HOST, tampe
             listing.append({"key": spec.key, "system": spec.system, "beta": spec.beta,
                             "maze_index": spec.maze_index, "seed": spec.seed,
                             "run_id": run_id, "status": "FINISHED"})
-    client.log_dict(parent, {"sweep_id": "sweep", "runs": listing}, schema.A_RUNS)
+    client.log_dict(parent, {"sweep_id": "sweep", "runs": listing}, vocab.A_RUNS)
     for run in (old, parent):
         client.set_terminated(run, "FINISHED")
     return uri, client, parent
@@ -143,8 +143,8 @@ def test_rerun_timings_re_times_them_once_and_checks_they_learn_the_same(tmp_pat
     assert table["Q-learning"]["cpu_n"] == "5" and float(table["Q-learning"]["cpu_mean"]) > 0
     assert table["Fast Q(0.9)"]["cpu_ratio_q"] != "", "the paired CPU/Q ratio is back"
     assert built.selection.timed_elsewhere == []
-    logged = {f.path for f in client.list_artifacts(parent, table1.ARTIFACT_DIR)}
-    assert f"{table1.ARTIFACT_DIR}/{table1.RETIMED}" in logged
+    logged = {f.path for f in client.list_artifacts(parent, vocab.A_REPORT_DIR)}
+    assert f"{vocab.A_REPORT_DIR}/{vocab.A_RETIMED}" in logged
 
     def no_runs(*args, **kwargs):
         raise AssertionError("a logged re-timing was re-run")
@@ -203,9 +203,9 @@ def test_the_95_intervals_are_in_the_csv_the_json_the_html_and_the_parent_run(st
     assert "95% bootstrap interval of the mean" in html and "Statistic" in html
     run = client.get_run(parent)
     for c in built.claims:
-        assert run.data.tags[f"{table1.TAG_CLAIM}{c.number}"].startswith(c.verdict)
+        assert run.data.tags[f"{vocab.TAG_CLAIM}{c.number}"].startswith(c.verdict)
         if c.headline != "–":
             assert run.data.metrics[f"claim_{c.number}_low"] == c.low
-    local = client.download_artifacts(parent, table1.MLFLOW_TABLE, tmp_path)
+    local = client.download_artifacts(parent, vocab.A_TABLE, tmp_path)
     logged = json.loads(Path(local).read_text())
     assert "total_low" in logged["columns"] and "cpu_ratio_q_high" in logged["columns"]

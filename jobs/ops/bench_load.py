@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from jobs import schema
+from jobs import vocab
 from jobs.ops.bench_sweep import latest_sweep
 
 SYSTEMS = ["systems.lambdas=[0.7,0.9]", "systems.betas=[0.2]"]  # Q + Fast/PW at 2 lambdas: 5
@@ -55,14 +55,14 @@ def store_numbers(uri: str) -> tuple[Any, int, int]:
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri=uri)
-    exp = client.get_experiment_by_name(schema.DEFAULT_EXPERIMENT)
+    exp = client.get_experiment_by_name(vocab.DEFAULT_EXPERIMENT)
     parent = latest_sweep(client, exp.experiment_id)
     keys, token = [], None
     while True:
-        page = client.search_runs([exp.experiment_id], f"tags.`{schema.TAG_ROLE}` = "
-                                  f"'{schema.ROLE_POINT}' and attributes.status = 'FINISHED'",
+        page = client.search_runs([exp.experiment_id], f"tags.`{vocab.TAG_ROLE}` = "
+                                  f"'{vocab.ROLE_POINT}' and attributes.status = 'FINISHED'",
                                   max_results=1000, page_token=token)
-        keys += [r.data.tags[schema.TAG_RUN_KEY] for r in page]
+        keys += [r.data.tags[vocab.TAG_RUN_KEY] for r in page]
         token = page.token
         if not token:
             break
@@ -79,8 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     workdir = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="qlambda-load-"))
     workdir.mkdir(parents=True, exist_ok=True)
-    store = workdir / schema.DEFAULT_STORE_DIR
-    uri = f"sqlite:///{store / 'mlflow.db'}"
+    store = workdir / vocab.DEFAULT_STORE_DIR
+    uri = vocab.local_store_uri(store)
     cmd = [sys.executable, "-m", "jobs.sweep", *grid_overrides(args)]
     print(f"bench_load: {' '.join(cmd[1:])}\n  in {workdir} on {os.cpu_count()} cores",
           flush=True)

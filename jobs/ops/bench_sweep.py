@@ -33,7 +33,7 @@ from pathlib import Path
 
 from mlflow.tracking import MlflowClient
 
-from jobs import schema
+from jobs import vocab
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -45,15 +45,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def latest_sweep(client, experiment_id: str):
     """The newest sweep's parent run in the experiment, or None."""
-    runs = client.search_runs([experiment_id], f"tags.`{schema.TAG_ROLE}` = "
-                              f"'{schema.ROLE_SWEEP}'", order_by=["attributes.start_time DESC"],
+    runs = client.search_runs([experiment_id], f"tags.`{vocab.TAG_ROLE}` = "
+                              f"'{vocab.ROLE_SWEEP}'", order_by=["attributes.start_time DESC"],
                               max_results=1)
     return runs[0] if runs else None
 
 
 def parent_numbers(store: Path) -> dict[str, float]:
-    client = MlflowClient(tracking_uri=f"sqlite:///{store / 'mlflow.db'}")
-    exp = client.get_experiment_by_name(schema.DEFAULT_EXPERIMENT)
+    client = MlflowClient(tracking_uri=vocab.local_store_uri(store))
+    exp = client.get_experiment_by_name(vocab.DEFAULT_EXPERIMENT)
     run = latest_sweep(client, exp.experiment_id)
     return dict(run.data.metrics) | {"params": run.data.params} if run else {}
 
@@ -81,7 +81,7 @@ def bench(args: argparse.Namespace, workdir: Path) -> int:
     if proc.returncode != 0:
         print(f"bench: the sweep exited {proc.returncode} after {wall:.1f} s", file=sys.stderr)
         return proc.returncode
-    n = parent_numbers(workdir / schema.DEFAULT_STORE_DIR)
+    n = parent_numbers(workdir / vocab.DEFAULT_STORE_DIR)
     params = n.pop("params", {})
     sweep_wall = n.get("wall_time_s", float("nan"))
     print(f"\nbench: wall time of `python -m jobs.sweep {' '.join(args.overrides)}`: "

@@ -42,8 +42,11 @@ from typing import Any
 
 import numpy as np
 
-from jobs import schema
-from jobs.errors import EXIT_OK, RunsFailed, UserError, cli_errors, one_line
+from jobs import vocab
+from jobs.cli import cli_errors
+from jobs.errors import CheckFailed, RunsFailed, UserError, one_line
+from jobs.provenance import code_version
+from jobs.report import claims, results, stats, table1
 from jobs.report.stats import (
     CONFIDENCE,
     MIN_MAZES,
@@ -53,22 +56,23 @@ from jobs.report.stats import (
     paired_by_maze,
     t_interval,
 )
+from jobs.run.config import compose_config as compose_sweep_config
+from jobs.run.config import resolve
+from jobs.run.executor import probe_address
+from jobs.run.grid import parse_sweep
+from jobs.run.spool import driver_id
+from jobs.run.sweep import run_sweep
+from jobs.run.tracking import Tracker
 
 PROG = "python -m jobs.nightly"
 NIGHTLY_GROUP = "+nightly=default"  # conf/nightly/default.yaml, composed over conf/sweep.yaml
-TAG_NIGHTLY_STATUS = "qlambda.nightly.status"  # STATUS_OK or STATUS_REGRESSION
-TAG_NIGHTLY_BASELINE = "qlambda.nightly.baseline"  # the parent run compared with, or "paper"
-STATUS_OK, STATUS_REGRESSION = "ok", "regression"
-SUMMARY_ARTIFACT = "nightly/summary.md"
-COMPARISON_ARTIFACT = "nightly/comparison.json"
-EXIT_REGRESSION = 1
 CLAIM_NUMBERS = tuple(range(1, 8))
 Q_LEARNING = "Q-learning"
 
 USAGE = f"""usage: {PROG} [--debug] [override ...]
 
 One nightly reproduction: runs the preset (default experiment=table1) as a fresh sweep
-tagged {schema.TAG_NIGHTLY}=<date>, builds Table 1, and compares it with the paper's claims
+tagged {vocab.TAG_NIGHTLY}=<date>, builds Table 1, and compares it with the paper's claims
 and with the last successful nightly of the preset in the same store. Exit 0: no
 regression; 1: regression (the summary says which); 2: bad input or unreachable services.
 
@@ -150,16 +154,11 @@ def _date(value: Any) -> str:
 
 def compose_config(overrides: Sequence[str]):
     """conf/sweep.yaml + conf/nightly/default.yaml + the overrides (Hydra's compose API)."""
-    from jobs.run.sweep import compose_config as compose_sweep_config
-
     return compose_sweep_config([NIGHTLY_GROUP, *overrides])
 
 
 def load(overrides: Sequence[str]):
     """(the validated jobs.run.grid.Sweep, the nightly Options) for these overrides."""
-    from jobs.run.grid import parse_sweep
-    from jobs.run.sweep import resolve
-
     config = resolve(compose_config(overrides))
     options = parse_options(config.pop("nightly", None) or {})
     return parse_sweep(config), options
@@ -191,18 +190,16 @@ class Night:
 def night_from_store(tracking_uri: str, run_id: str) -> Night:
     """A recorded sweep's Table 1 and claims, rebuilt from the store alone (no curves), from
     the same runs jobs.table1 reads: its child runs and the earlier runs it reused."""
-    from jobs.report import claims, results, stats
 
     client = results.client_for(tracking_uri)
     sweep = results.find_sweep(client, tracking_uri, None, run_id)
     selection = results.selection_of(client, sweep)
     rows = stats.table_rows(selection.included)
-    return Night(sweep.run_id, sweep.tags.get(schema.TAG_NIGHTLY), sweep.code_version,
+    return Night(sweep.run_id, sweep.tags.get(vocab.TAG_NIGHTLY), sweep.code_version,
                  sweep.sweep_id, rows, claims.check_claims(rows), selection)
 
 
 def empty_night(run_id: str, date: str, sweep_id: str, why: str) -> Night:
-    from jobs.provenance import code_version
 
     return Night(run_id, date, code_version(), sweep_id, [], [], None, failure=why)
 
@@ -272,7 +269,7 @@ def cpu_ratios(rows: Sequence) -> dict[str, float]:
     for r in rows:
         if r is q:
             continue
-        ratio = geometric_ratio(r.paired(schema.M_CPU), q.paired(schema.M_CPU))
+        ratio = geometric_ratio(r.paired(vocab.M_CPU), q.paired(vocab.M_CPU))
         if not math.isnan(ratio.value):
             out[r.system] = ratio.value
     return out
@@ -281,7 +278,7 @@ def cpu_ratios(rows: Sequence) -> dict[str, float]:
 def total_change(row, old) -> TInterval:
     """The change of total performance from ``old`` to ``row``, run by run (paired by maze
     and seed, a maze's seeds averaged), as a fraction of old's mean, with its 95% t interval."""
-    now, before = paired_by_maze(row.paired(schema.M_TOTAL), old.paired(schema.M_TOTAL))
+    now, before = paired_by_maze(row.paired(vocab.M_TOTAL), old.paired(vocab.M_TOTAL))
     scale = abs(float(before.mean())) if before.size else math.nan
     if not scale > 0:
         return TInterval(math.nan, math.nan, math.nan, int(now.size))
@@ -291,11 +288,11 @@ def total_change(row, old) -> TInterval:
 def cpu_change(row, old, q_now, q_before) -> TInterval:
     """The change of row's CPU time over Q-learning's (the same maze and seed) from the
     previous night, as a log ratio per maze, with its 95% t interval."""
-    keys = set(row.paired(schema.M_CPU)) & set(q_now.paired(schema.M_CPU)) & set(
-        old.paired(schema.M_CPU)) & set(q_before.paired(schema.M_CPU))
+    keys = set(row.paired(vocab.M_CPU)) & set(q_now.paired(vocab.M_CPU)) & set(
+        old.paired(vocab.M_CPU)) & set(q_before.paired(vocab.M_CPU))
 
     def log_ratio(a, b):
-        a, b = a.paired(schema.M_CPU), b.paired(schema.M_CPU)
+        a, b = a.paired(vocab.M_CPU), b.paired(vocab.M_CPU)
         return {k: log_or_nan(a[k]) - log_or_nan(b[k]) for k in keys}
 
     now, before = paired_by_maze(log_ratio(row, q_now), log_ratio(old, q_before))
@@ -487,13 +484,14 @@ def previous_nightly(tracker, preset: str, baseline: str | None) -> str | None:
     ``preset`` in the tracker's experiment (None: there is none)."""
     if baseline is not None:
         runs = tracker.search(f"attributes.run_id = '{baseline}'")
-        if not runs or runs[0].data.tags.get(schema.TAG_ROLE) != schema.ROLE_SWEEP:
+        if not runs or runs[0].data.tags.get(vocab.TAG_ROLE) != vocab.ROLE_SWEEP:
             raise UserError(f"nightly.baseline={baseline}: no sweep parent run with that id in "
                             f"experiment {tracker.experiment_name!r} at {tracker.uri}")
         return baseline
     runs = tracker.search(
-        f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}' and "
-        f"tags.`{schema.TAG_PRESET}` = '{preset}' and tags.`{TAG_NIGHTLY_STATUS}` = '{STATUS_OK}'")
+        f"tags.`{vocab.TAG_ROLE}` = '{vocab.ROLE_SWEEP}' and "
+        f"tags.`{vocab.TAG_PRESET}` = '{preset}' and "
+        f"tags.`{vocab.TAG_NIGHTLY_STATUS}` = '{vocab.NIGHTLY_OK}'")
     if not runs:
         return None
     return max(runs, key=lambda r: r.info.start_time or 0).info.run_id
@@ -502,13 +500,11 @@ def previous_nightly(tracker, preset: str, baseline: str | None) -> str | None:
 def find_own_parent(tracker, sweep_id: str) -> str | None:
     """The parent run this process's sweep just created (jobs.sweep.run_sweep returns only
     an exit code): the newest sweep of ``sweep_id`` whose driver is this process."""
-    from jobs.run.spool import driver_id
-    from jobs.run.tracking import TAG_DRIVER
 
     driver = driver_id()
-    runs = tracker.search(f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}' and "
-                          f"tags.`{schema.TAG_SWEEP_ID}` = '{sweep_id}' and "
-                          f"tags.`{TAG_DRIVER}` = '{driver}'")
+    runs = tracker.search(f"tags.`{vocab.TAG_ROLE}` = '{vocab.ROLE_SWEEP}' and "
+                          f"tags.`{vocab.TAG_SWEEP_ID}` = '{sweep_id}' and "
+                          f"tags.`{vocab.TAG_DRIVER}` = '{driver}'")
     return max(runs, key=lambda r: r.info.start_time or 0).info.run_id if runs else None
 
 
@@ -517,16 +513,16 @@ def record(tracker, run_id: str, summary: str, findings: Sequence[Finding], opts
     """The verdict on the nightly's parent run: the summary, the findings, the options, and
     last the status tag, so a nightly that broke while recording is never a baseline."""
     client = tracker.client
-    status = STATUS_REGRESSION if any(f.regression for f in findings) else STATUS_OK
-    client.log_text(run_id, summary, SUMMARY_ARTIFACT)
+    status = vocab.NIGHTLY_REGRESSION if any(f.regression for f in findings) else vocab.NIGHTLY_OK
+    client.log_text(run_id, summary, vocab.A_NIGHTLY_SUMMARY)
     client.log_dict(run_id, {"status": status, "baseline": baseline, "options": asdict(opts),
-                             "findings": [asdict(f) for f in findings]}, COMPARISON_ARTIFACT)
+                             "findings": [asdict(f) for f in findings]}, vocab.A_NIGHTLY_COMPARISON)
     for key in ("total_tolerance", "cpu_tolerance"):
         client.log_param(run_id, f"nightly.{key}", getattr(opts, key))
     client.log_param(run_id, "nightly.claims_must_hold", list(opts.claims_must_hold))
     client.log_metric(run_id, "nightly_regressions", sum(f.regression for f in findings))
-    tags = {schema.TAG_NIGHTLY: opts.date, TAG_NIGHTLY_BASELINE: baseline or "paper",
-            TAG_NIGHTLY_STATUS: status}
+    tags = {vocab.TAG_NIGHTLY: opts.date, vocab.TAG_NIGHTLY_BASELINE: baseline or "paper",
+            vocab.TAG_NIGHTLY_STATUS: status}
     for key, value in tags.items():
         client.set_tag(run_id, key, value)
 
@@ -535,7 +531,7 @@ def record(tracker, run_id: str, summary: str, findings: Sequence[Finding], opts
 
 
 @dataclass
-class Outcome:
+class NightReport:
     run_id: str
     findings: list[Finding] = field(default_factory=list)
     summary: str = ""
@@ -547,19 +543,15 @@ class Outcome:
 
 def preflight(sweep) -> None:
     """Fail in one line, before anything starts, if the server or the cluster is not there."""
-    from jobs.run.executor import probe_address
-    from jobs.run.tracking import Tracker
 
     Tracker(sweep.tracking).probe()
     if not sweep.cluster.is_local:
         probe_address(sweep.cluster.address, min(sweep.cluster.connect_timeout_s, 5.0))
 
 
-def run_night(sweep, opts: Options, out=None) -> Outcome | int:
-    """Sweep, report, compare, record. Returns the Outcome, or the sweep's exit code if it
+def run_night(sweep, opts: Options, out=None) -> NightReport | int:
+    """Sweep, report, compare, record. Returns the NightReport, or the sweep's exit code if it
     was interrupted."""
-    from jobs.run.sweep import run_sweep
-    from jobs.run.tracking import Tracker
 
     out = out or sys.stdout
     if sweep.dry_run:  # dry_run=true: the runs it would start; nothing to compare
@@ -575,8 +567,8 @@ def run_night(sweep, opts: Options, out=None) -> Outcome | int:
         code = run_sweep(sweep, out=out)
     except RunsFailed as exc:  # the table will say which runs are missing: a regression
         print(f"{PROG}: {one_line(exc, limit=2000)}", file=sys.stderr)
-        code = EXIT_OK
-    if code != EXIT_OK:
+        code = vocab.EXIT_OK
+    if code != vocab.EXIT_OK:
         return code  # interrupted: the sweep said how to resume; nothing to compare
     run_id = find_own_parent(tracker, sweep.sweep_id)
     if run_id is None:
@@ -592,19 +584,17 @@ def run_night(sweep, opts: Options, out=None) -> Outcome | int:
                                baseline_note=baseline_note(previous))
     (out_dir / "summary.md").write_text(summary, encoding="utf-8")
     record(tracker, run_id, summary, findings, opts, baseline)
-    return Outcome(run_id, findings, summary)
+    return NightReport(run_id, findings, summary)
 
 
 def tonight(tracker, run_id: str, sweep_id: str, date: str, out_dir: Path) -> Night:
     """This night's Table 1 report (written to ``out_dir``, logged to the parent run)."""
-    from jobs.report import table1
-    from jobs.report.results import ReportError
 
     try:
         report = table1.report_for_sweep(tracker.uri, tracker.experiment_name, run_id,
                                          out_dir=out_dir)
         night = night_from_report(report, date)
-    except ReportError as exc:  # not one run made it into the table: the worst regression
+    except UserError as exc:  # not one run made it into the table: the worst regression
         night = empty_night(run_id, date, sweep_id, str(exc))
     out_dir.mkdir(parents=True, exist_ok=True)
     return night
@@ -634,10 +624,9 @@ def _main(argv: list[str]) -> int:
     print(outcome.summary)
     if outcome.regressed:
         n = sum(f.regression for f in outcome.findings)
-        print(f"{PROG}: REGRESSION: {n} finding(s); summary logged to parent run "
-              f"{outcome.run_id} as {SUMMARY_ARTIFACT}", file=sys.stderr)
-        return EXIT_REGRESSION
-    return EXIT_OK
+        raise CheckFailed(f"REGRESSION: {n} finding(s); summary logged to parent run "
+                          f"{outcome.run_id} as {vocab.A_NIGHTLY_SUMMARY}")
+    return vocab.EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:

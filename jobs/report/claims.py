@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from jobs import schema
+from jobs import vocab
 from jobs.report import stats
 from jobs.report.paper import load_table
 from jobs.report.stats import (
@@ -265,7 +265,7 @@ def cpu_ratio(label: str, num: Row, den: Row, bar: float,
               rule: Callable[[float, float, float], tuple[str, float]], detail: str) -> Part:
     """The geometric mean over mazes of num's CPU time over den's (paired by maze and seed),
     with its bootstrap interval, judged by ``rule`` against ``bar``."""
-    ratio = geometric_ratio(num.paired(schema.M_CPU), den.paired(schema.M_CPU))
+    ratio = geometric_ratio(num.paired(vocab.M_CPU), den.paired(vocab.M_CPU))
     if ratio.n < MIN_MAZES:
         return too_few(label, ratio.n, f"{num.system} and {den.system} timed here")
     verdict, slack = rule(ratio.low, ratio.high, bar)
@@ -277,7 +277,7 @@ def total_ratio(label: str, num: Row, den: Row, bar: float, strict: bool, detail
                 decides: bool = True) -> Part:
     """num's mean total performance over den's, paired by maze and seed, with its bootstrap
     interval; it must be at least ``bar`` (``strict``: more than)."""
-    ratio = ratio_of_means(num.paired(schema.M_TOTAL), den.paired(schema.M_TOTAL))
+    ratio = ratio_of_means(num.paired(vocab.M_TOTAL), den.paired(vocab.M_TOTAL))
     if ratio.n < MIN_MAZES:
         return replace(too_few(label, ratio.n, f"{num.system} and {den.system}"),
                        decides=decides)
@@ -301,7 +301,7 @@ def _cpu_rows(rows: Sequence[Row], algorithm: str) -> tuple[list[Row], list[Row]
     """The rows of ``algorithm`` (by λ) with CPU times timed here, those without (all their
     runs timed elsewhere: in the sweep, not absent), and a note naming the latter."""
     present = _by_algorithm(rows, algorithm)
-    timed = [r for r in present if _has(r, schema.M_CPU)]
+    timed = [r for r in present if _has(r, vocab.M_CPU)]
     untimed = [r for r in present if r not in timed]
     note = (f"left out, no CPU time timed here: {', '.join(r.system for r in untimed)}."
             if untimed else "")
@@ -325,7 +325,7 @@ def claim_fast_flat(rows: Sequence[Row]) -> Claim:
     parts = []
     for i, a in enumerate(fast):
         for b in fast[i + 1:]:
-            x, y = paired_by_maze(a.paired(schema.M_CPU), b.paired(schema.M_CPU),
+            x, y = paired_by_maze(a.paired(vocab.M_CPU), b.paired(vocab.M_CPU),
                                   transform=log_or_nan)
             slow, quick = (a, b) if x.size and x.mean() >= y.mean() else (b, a)
             parts.append(cpu_ratio(f"{slow.system} / {quick.system}", slow, quick,
@@ -391,16 +391,16 @@ def claim_high_lambda_learns_more(rows: Sequence[Row]) -> Claim:
             "rows are below its 0.5 rows)")
     q = _row(rows, "Q-learning")
     high = [r for r in canonical(rows) if r.algorithm in ("fast", "pw")
-            and r.lam >= HIGH_LAMBDA and _has(r, schema.M_TOTAL)]
+            and r.lam >= HIGH_LAMBDA and _has(r, vocab.M_TOTAL)]
     high.sort(key=lambda r: (r.algorithm != "fast", r.lam))
-    if not _has(q, schema.M_TOTAL) or not high:
+    if not _has(q, vocab.M_TOTAL) or not high:
         return not_applicable(5, statement, test, f"needs Q-learning and a Q(λ ≥ "
                               f"{HIGH_LAMBDA:g})", PERF_FIGURES)
     parts = [total_ratio(f"{r.system} / Q-learning", r, q, MUCH_FASTER, False, "")
              for r in high]
     for r in high:
         small = next((s for s in canonical(rows) if s.algorithm == r.algorithm
-                      and s.lam == SMALL_LAMBDA and _has(s, schema.M_TOTAL)), None)
+                      and s.lam == SMALL_LAMBDA and _has(s, vocab.M_TOTAL)), None)
         if small is not None:
             decides = any(math.isclose(r.lam, x) for x in ABOVE_SMALL)
             parts.append(total_ratio(f"{r.system} / {small.system}", r, small, 1.0, True, "",
@@ -416,7 +416,7 @@ def claim_fast_equals_pw(rows: Sequence[Row]) -> Claim:
     parts = []
     for fast in _by_algorithm(rows, "fast"):
         pw = next((r for r in _by_algorithm(rows, "pw") if r.lam == fast.lam), None)
-        if pw is None or not (_has(fast, schema.M_TOTAL) and _has(pw, schema.M_TOTAL)):
+        if pw is None or not (_has(fast, vocab.M_TOTAL) and _has(pw, vocab.M_TOTAL)):
             continue
         parts.append(_equivalence(fast, pw))
     if not parts:
@@ -428,7 +428,7 @@ def claim_fast_equals_pw(rows: Sequence[Row]) -> Claim:
 
 def _equivalence(fast: Row, pw: Row) -> Part:
     label = f"λ={fast.lam:g}"
-    a, b = paired_by_maze(fast.paired(schema.M_TOTAL), pw.paired(schema.M_TOTAL))
+    a, b = paired_by_maze(fast.paired(vocab.M_TOTAL), pw.paired(vocab.M_TOTAL))
     if a.size < MIN_MAZES:
         return too_few(label, a.size, f"{fast.system} and {pw.system}")
     scale = float(np.mean([a.mean(), b.mean()]))
@@ -460,8 +460,8 @@ def claim_best_final(rows: Sequence[Row]) -> Claim:
             f"(Bonferroni) upper bound is ≤ {FINAL_MARGIN_SHARE:.1%} of the optimum (one goal in "
             "the final window)")
     figures = PERF_FIGURES
-    best = [r for r in (_row(rows, s) for s in BEST_SYSTEMS) if _has(r, schema.M_FINAL)]
-    others = [r for r in canonical(rows) if _has(r, schema.M_FINAL)]
+    best = [r for r in (_row(rows, s) for s in BEST_SYSTEMS) if _has(r, vocab.M_FINAL)]
+    others = [r for r in canonical(rows) if _has(r, vocab.M_FINAL)]
     if not best or len(others) < 2:
         return not_applicable(7, statement, test, "needs one of the paper's best systems "
                               f"({', '.join(BEST_SYSTEMS)}) and another row", figures)
@@ -472,11 +472,11 @@ def claim_best_final(rows: Sequence[Row]) -> Claim:
             if x is b:
                 continue
             label = f"{x.system} − {b.system}"
-            xs, bs = paired_by_maze(x.paired(schema.M_FINAL), b.paired(schema.M_FINAL))
+            xs, bs = paired_by_maze(x.paired(vocab.M_FINAL), b.paired(vocab.M_FINAL))
             if xs.size < MIN_MAZES:
                 parts.append(too_few(label, xs.size, f"{x.system} and {b.system}"))
                 continue
-            optimum = b.paired(schema.M_OPTIMUM)
+            optimum = b.paired(vocab.M_OPTIMUM)
             scale = float(np.mean(list(optimum.values()))) if optimum else float(bs.mean())
             tested.append((len(parts), label, xs - bs, FINAL_MARGIN_SHARE * abs(scale)))
             parts.append(None)

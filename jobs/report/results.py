@@ -25,26 +25,22 @@ import json
 import math
 import os
 import tempfile
-import urllib.error
-import urllib.parse
-import urllib.request
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from mlflow import MlflowClient
+from mlflow.exceptions import MlflowException
 
-from jobs import schema
-from jobs.run.tracking import TAG_WORKER
+from jobs import vocab
+from jobs.errors import UserError
+from jobs.run import sqlstore
 
-TAG_HOST = "qlambda.host"  # the sweep's parent run: the host its driver ran on (jobs.sweep)
-REQUIRED_METRICS = (schema.M_FINAL, schema.M_TOTAL, schema.M_CPU)
-FIGURE_CURVES = (schema.C_REWARD, schema.C_CPU)  # the curves Figures 4A and 4B need
+REQUIRED_METRICS = (vocab.M_FINAL, vocab.M_TOTAL, vocab.M_CPU)
+FIGURE_CURVES = (vocab.C_REWARD, vocab.C_CPU)  # the curves Figures 4A and 4B need
 PROBE_TIMEOUT_S = 5.0
-
-
-class ReportError(Exception):
-    """Bad input a user can fix (no such run, empty sweep, unreachable store): one line."""
 
 
 @dataclass(frozen=True)
@@ -63,28 +59,28 @@ class Sweep:
 
     @property
     def preset(self) -> str:
-        return self.tags.get(schema.TAG_PRESET, "?")
+        return self.tags.get(vocab.TAG_PRESET, "?")
 
     @property
     def sweep_id(self) -> str:
-        return self.tags.get(schema.TAG_SWEEP_ID, "?")
+        return self.tags.get(vocab.TAG_SWEEP_ID, "?")
 
     @property
     def code_version(self) -> str | None:
-        return self.tags.get(schema.TAG_CODE_VERSION)
+        return self.tags.get(vocab.TAG_CODE_VERSION)
 
     @property
     def results_version(self) -> str | None:
-        return self.tags.get(schema.TAG_RESULTS_VERSION)
+        return self.tags.get(vocab.TAG_RESULTS_VERSION)
 
     @property
     def git_commit(self) -> str | None:
-        return self.tags.get(schema.TAG_GIT_COMMIT)
+        return self.tags.get(vocab.TAG_GIT_COMMIT)
 
     @property
     def planned_points(self) -> int | None:
         """How many grid points the sweep has, if it said so (param ``runs``)."""
-        raw = self.params.get(schema.P_RUNS)
+        raw = self.params.get(vocab.P_RUNS)
         try:
             return int(raw) if raw is not None else None
         except ValueError:
@@ -171,32 +167,18 @@ class Selection:
 # --- connecting -----------------------------------------------------------------------------
 
 
-def default_tracking_uri() -> str:
-    """$MLFLOW_TRACKING_URI, else the sweep's local default store."""
-    env = os.environ.get("MLFLOW_TRACKING_URI")
-    if env:
-        return env
-    return f"sqlite:///{os.path.abspath(os.path.join(schema.DEFAULT_STORE_DIR, 'mlflow.db'))}"
-
-
 def check_reachable(tracking_uri: str) -> None:
     """Fail fast, in one line, where MLflow would create an empty store or retry for minutes."""
-    parsed = urllib.parse.urlparse(tracking_uri)
-    if parsed.scheme == "sqlite":
-        path = tracking_uri[len("sqlite:///"):] if tracking_uri.startswith("sqlite:///") else ""
-        if path and path != ":memory:" and not os.path.isfile(path):
-            raise ReportError(f"no MLflow store at {tracking_uri} (file {path} does not exist; "
-                              "run `python -m jobs.sweep` first, or pass --tracking-uri)")
-    elif parsed.scheme in ("http", "https"):
+    path = vocab.sqlite_path(tracking_uri)
+    if path is not None and not path.is_file():
+        raise UserError(f"no MLflow store at {tracking_uri} (file {path} does not exist; "
+                        "run `python -m jobs.sweep` first, or pass --tracking-uri)")
+    if vocab.is_http(tracking_uri):
         try:
-            with urllib.request.urlopen(tracking_uri.rstrip("/") + "/health",
-                                        timeout=PROBE_TIMEOUT_S):
-                pass
-        except urllib.error.HTTPError:
-            pass  # it answered: a server is there, even if /health is not its page
-        except (urllib.error.URLError, OSError, ValueError) as err:
+            vocab.probe_health(tracking_uri, PROBE_TIMEOUT_S)  # any answer: a server is there
+        except (OSError, ValueError) as err:
             reason = getattr(err, "reason", err)
-            raise ReportError(
+            raise UserError(
                 f"cannot reach MLflow tracking server {tracking_uri}: {reason}") from None
 
 
@@ -217,8 +199,6 @@ def quiet_mlflow():
 
 
 def client_for(tracking_uri: str):
-    from mlflow import MlflowClient  # imported here: importing jobs.report.results stays cheap
-
     check_reachable(tracking_uri)
     return MlflowClient(tracking_uri=tracking_uri)
 
@@ -229,33 +209,31 @@ def client_for(tracking_uri: str):
 def find_sweep(client, tracking_uri: str, experiment_name: str | None,
                parent_run_id: str | None) -> Sweep:
     """The named parent run, or the latest sweep of ``experiment_name``."""
-    from mlflow.exceptions import MlflowException
-
     if parent_run_id:
         try:
             run = client.get_run(parent_run_id)
         except MlflowException:
-            raise ReportError(f"no run {parent_run_id!r} in {tracking_uri}") from None
+            raise UserError(f"no run {parent_run_id!r} in {tracking_uri}") from None
         experiment = client.get_experiment(run.info.experiment_id)
         if experiment_name and experiment.name != experiment_name:
-            raise ReportError(f"run {parent_run_id} belongs to experiment {experiment.name!r}, "
+            raise UserError(f"run {parent_run_id} belongs to experiment {experiment.name!r}, "
                               f"not {experiment_name!r}")
-        if run.data.tags.get(schema.TAG_ROLE) != schema.ROLE_SWEEP:
-            raise ReportError(f"run {parent_run_id} is not a sweep's parent run "
-                              f"(tag {schema.TAG_ROLE} is "
-                              f"{run.data.tags.get(schema.TAG_ROLE)!r}, not {schema.ROLE_SWEEP!r})")
+        if run.data.tags.get(vocab.TAG_ROLE) != vocab.ROLE_SWEEP:
+            raise UserError(f"run {parent_run_id} is not a sweep's parent run "
+                              f"(tag {vocab.TAG_ROLE} is "
+                              f"{run.data.tags.get(vocab.TAG_ROLE)!r}, not {vocab.ROLE_SWEEP!r})")
         return _sweep(tracking_uri, experiment, run)
-    name = experiment_name or schema.DEFAULT_EXPERIMENT
+    name = experiment_name or vocab.DEFAULT_EXPERIMENT
     experiment = client.get_experiment_by_name(name)
     if experiment is None:
         names = sorted(e.name for e in client.search_experiments())
-        raise ReportError(f"no experiment {name!r} in {tracking_uri} "
+        raise UserError(f"no experiment {name!r} in {tracking_uri} "
                           f"(experiments: {', '.join(names) or 'none'})")
     runs = client.search_runs(
-        [experiment.experiment_id], f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}'",
+        [experiment.experiment_id], f"tags.`{vocab.TAG_ROLE}` = '{vocab.ROLE_SWEEP}'",
         max_results=1, order_by=["attributes.start_time DESC"])
     if not runs:
-        raise ReportError(f"experiment {name!r} in {tracking_uri} has no sweep "
+        raise UserError(f"experiment {name!r} in {tracking_uri} has no sweep "
                           "(run `python -m jobs.sweep` first)")
     return _sweep(tracking_uri, experiment, runs[0])
 
@@ -275,12 +253,10 @@ def _sweep(tracking_uri, experiment, run) -> Sweep:
 def child_runs(client, sweep: Sweep) -> list:
     """Every live child run of the sweep's parent (all pages; on a SQLite store read with
     a few queries: ``jobs.run.sqlstore.child_runs``)."""
-    from jobs.run import sqlstore
-
     store = sqlstore.sql_store(client)
     if store is not None:
         return sqlstore.child_runs(store, sweep.experiment_id, sweep.run_id)
-    query = f"tags.`{schema.TAG_PARENT}` = '{sweep.run_id}'"
+    query = f"tags.`{vocab.TAG_PARENT}` = '{sweep.run_id}'"
     runs, token = [], None
     while True:
         page = client.search_runs([sweep.experiment_id], query, max_results=1000,
@@ -316,19 +292,19 @@ def to_point(run) -> Point:
     tags, params = run.data.tags, run.data.params
     algorithm = params.get("algorithm", "?")
     lam = _float(params.get("lam"), 0.0)
-    system = tags.get(schema.TAG_SYSTEM)
+    system = tags.get(vocab.TAG_SYSTEM)
     if not system:
-        system = schema.system_name(algorithm, lam)
+        system = vocab.system_name(algorithm, lam)
     return Point(
         run_id=run.info.run_id, status=run.info.status, system=system, row=system,
         algorithm=algorithm,
         lam=lam, beta=_float(params.get("beta"), 0.0),
         maze_index=_int(params.get("maze_index")), seed=_int(params.get("seed")),
-        run_key=tags.get(schema.TAG_RUN_KEY, ""),
-        code_version=tags.get(schema.TAG_CODE_VERSION),
-        results_version=tags.get(schema.TAG_RESULTS_VERSION),
+        run_key=tags.get(vocab.TAG_RUN_KEY, ""),
+        code_version=tags.get(vocab.TAG_CODE_VERSION),
+        results_version=tags.get(vocab.TAG_RESULTS_VERSION),
         start_time=run.info.start_time or 0, params=dict(params),
-        metrics=dict(run.data.metrics), host=host_of(tags.get(TAG_WORKER)))
+        metrics=dict(run.data.metrics), host=host_of(tags.get(vocab.TAG_WORKER)))
 
 
 def with_curves(client, points: Iterable[Point], names: Sequence[str] = FIGURE_CURVES,
@@ -336,24 +312,18 @@ def with_curves(client, points: Iterable[Point], names: Sequence[str] = FIGURE_C
     """The points with their step-metric curves (step = environment steps) read back. On a
     SQLite store one query per curve for all runs (``jobs.run.sqlstore.curves``); elsewhere one
     request per run and curve, several at a time (a tracking server answers in parallel)."""
-    from jobs.run.sqlstore import sql_store
-
     points = list(points)
-    store = sql_store(client)
+    store = sqlstore.sql_store(client)
     if store is not None:
         curves = _bulk_curves(store, [p.run_id for p in points], names)
     else:
-        from concurrent.futures import ThreadPoolExecutor
-
         with ThreadPoolExecutor(max_workers=threads) as pool:
             curves = list(pool.map(lambda p: _curves(client, p.run_id, names), points))
     return [replace(p, curves=c) for p, c in zip(points, curves, strict=True)]
 
 
 def _bulk_curves(store, run_ids: list[str], names: Sequence[str]) -> list[dict]:
-    from jobs.run.sqlstore import curves
-
-    histories = {name: curves(store, run_ids, name) for name in names}
+    histories = {name: sqlstore.curves(store, run_ids, name) for name in names}
     return [_as_curves({name: histories[name].get(run_id, []) for name in names})
             for run_id in run_ids]
 
@@ -460,7 +430,7 @@ def timing_reference(points: Sequence[Point], sweep: Sweep) -> tuple[str | None,
     if hosts:
         best = max(hosts.values())
         return code, sorted((h for h, n in hosts.items() if n == best), key=str)[0]
-    return code, sweep.tags.get(TAG_HOST)
+    return code, sweep.tags.get(vocab.TAG_HOST)
 
 
 def timing_reason(point: Point, reference: tuple[str | None, str | None]) -> str | None:
@@ -498,10 +468,10 @@ def apply_retimings(selection: Selection, retimed: dict[str, dict], sweep: Sweep
         if timing is not None:
             curves = dict(point.curves)
             if timing.get("cpu_curve") and timing.get("block_ends"):
-                curves[schema.C_CPU] = (np.asarray(timing["block_ends"], dtype=np.int64),
+                curves[vocab.C_CPU] = (np.asarray(timing["block_ends"], dtype=np.int64),
                                         np.cumsum(np.asarray(timing["cpu_curve"], float)))
             point = replace(point, metrics={**point.metrics,
-                                            schema.M_CPU: float(timing["cpu_time_s"])},
+                                            vocab.M_CPU: float(timing["cpu_time_s"])},
                             curves=curves, host=timing.get("host"),
                             timed_by=timing.get("code_version"))
         points.append(point)
@@ -525,10 +495,10 @@ def read_listing(client, sweep: Sweep) -> list[dict] | None:
     """The sweep's ``runs.json``: every grid point and the run that holds it (None if the
     sweep did not get to write it, e.g. it crashed)."""
     try:
-        if schema.A_RUNS not in {f.path for f in client.list_artifacts(sweep.run_id)}:
+        if vocab.A_RUNS not in {f.path for f in client.list_artifacts(sweep.run_id)}:
             return None
         with tempfile.TemporaryDirectory() as tmp, quiet_mlflow():
-            path = client.download_artifacts(sweep.run_id, schema.A_RUNS, tmp)
+            path = client.download_artifacts(sweep.run_id, vocab.A_RUNS, tmp)
             with open(path, encoding="utf-8") as f:
                 listing = json.load(f)
     except Exception:  # noqa: BLE001 - absent or unreadable: fall back to the child runs
@@ -558,7 +528,7 @@ def gather(client, sweep: Sweep) -> tuple[list[Point], list[str] | None, int | N
     without any run and how many points there are (both None where the sweep did not list
     its grid)."""
     children = [r for r in child_runs(client, sweep)
-                if r.data.tags.get(schema.TAG_ROLE, schema.ROLE_POINT) == schema.ROLE_POINT]
+                if r.data.tags.get(vocab.TAG_ROLE, vocab.ROLE_POINT) == vocab.ROLE_POINT]
     points = [to_point(r) for r in children]
     listing = read_listing(client, sweep)
     if listing is None:
@@ -588,17 +558,17 @@ def selection_of(client, sweep: Sweep, *, accept_code_versions: bool = False) ->
 def load(tracking_uri: str, experiment_name: str | None, parent_run_id: str | None, *,
          accept_code_versions: bool = False, curves: bool = True) -> tuple[Sweep, Selection]:
     """Find the sweep, read its runs (and, unless ``curves`` is False, their curves), and
-    select Table 1's runs. Raises ReportError on bad input or a sweep with nothing usable."""
+    select Table 1's runs. Raises UserError on bad input or a sweep with nothing usable."""
     client = client_for(tracking_uri)
     sweep = find_sweep(client, tracking_uri, experiment_name, parent_run_id)
     selection = selection_of(client, sweep, accept_code_versions=accept_code_versions)
     runs = len(selection.included) + len(selection.excluded)  # select places every run
     if not runs:
-        raise ReportError(f"sweep {sweep.run_id} ({sweep.preset}) in experiment "
+        raise UserError(f"sweep {sweep.run_id} ({sweep.preset}) in experiment "
                           f"{sweep.experiment_name!r} has no runs")
     if not selection.included:
         counts = ", ".join(f"{n} {why}" for why, n in selection.reasons().items())
-        raise ReportError(f"sweep {sweep.run_id} has {runs} runs but none can go "
+        raise UserError(f"sweep {sweep.run_id} has {runs} runs but none can go "
                           f"into Table 1 ({counts})")
     if curves:
         selection = replace(selection, included=with_curves(client, selection.included))

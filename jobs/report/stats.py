@@ -29,7 +29,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import stats as scipy_stats
 
-from jobs import schema
+from jobs import vocab
 from qlambda.learners import REGISTRY
 
 ALGORITHM_ORDER = {name: entry.order for name, entry in REGISTRY.items()}
@@ -43,7 +43,7 @@ NAN_INTERVAL = (math.nan, math.nan)
 # scipy >= 1.15 seeds bootstrap with rng=, older releases (pyproject allows 1.11) random_state=
 _SEED_KEYWORD = "rng" if "rng" in inspect.signature(scipy_stats.bootstrap).parameters \
     else "random_state"
-SAMPLED = (schema.M_FINAL, schema.M_TOTAL, schema.M_CPU, schema.M_OPTIMUM)  # kept per run
+SAMPLED = (vocab.M_FINAL, vocab.M_TOTAL, vocab.M_CPU, vocab.M_OPTIMUM)  # kept per run
 
 
 @dataclass(frozen=True)
@@ -118,9 +118,9 @@ def table_rows(records: Sequence) -> list[Row]:
             n_runs=len(group),
             n_mazes=len({r.maze_index for r in group}),
             n_seeds=len({r.seed for r in group}),
-            final=stat[schema.M_FINAL], total=stat[schema.M_TOTAL], cpu=stat[schema.M_CPU],
-            optimum=stat[schema.M_OPTIMUM],
-            updates_per_step=Stat.of(r.metrics.get(schema.M_UPDATES_PER_STEP) for r in group),
+            final=stat[vocab.M_FINAL], total=stat[vocab.M_TOTAL], cpu=stat[vocab.M_CPU],
+            optimum=stat[vocab.M_OPTIMUM],
+            updates_per_step=Stat.of(r.metrics.get(vocab.M_UPDATES_PER_STEP) for r in group),
             samples=samples,
         ))
     return sorted(rows, key=lambda row: system_sort_key(row.algorithm, row.lam, row.system))
@@ -134,7 +134,7 @@ def _samples(group: Sequence, metric: str) -> tuple[tuple[int, int, float], ...]
         value = record.metrics.get(metric)
         if value is None or not math.isfinite(value):
             continue
-        if metric == schema.M_CPU and not getattr(record, "timed_here", True):
+        if metric == vocab.M_CPU and not getattr(record, "timed_here", True):
             continue
         out.append((int(record.maze_index), int(record.seed), float(value)))
     return tuple(out)

@@ -10,8 +10,8 @@ store, ``qlambda-runs/reports/<parent run id>``, as the sweep does), and logs th
 artifacts of the sweep's parent run under ``table1/`` (the table also through
 ``MlflowClient.log_table``, so the UI shows it; each claim's verdict, statistic and 95%
 interval also as the parent's tags and metrics). The sweep calls ``report_for_sweep`` at
-its end. Exit status: 0, 1 if ``--strict`` and a claim FAILs, 2 on bad input (one line on
-stderr), 3 on an unexpected error (one line too; ``--debug`` shows the traceback).
+its end (jobs/sweep.py, as the sweep command's last step); ``python -m jobs.table1``
+(jobs/table1.py) is the command line.
 
 CPU times: only runs timed by the sweep's code version on its host count (``jobs.report.results``).
 With ``rerun_timings`` (the sweep's config key ``rerun_timings=true``, or ``--rerun-timings``)
@@ -23,7 +23,6 @@ back by later reports of the sweep, so a run is re-timed once.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -36,20 +35,19 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
+import pandas as pd
 import yaml
+from mlflow import MlflowClient
+from mlflow.entities import Metric, RunTag
 
 import qlambda
-from jobs import schema
+from jobs import vocab
 from jobs.provenance import code_version, package_version
-from jobs.report.results import ReportError
-from jobs.run.grid import parse_sweep
-
-ARTIFACT_DIR = "table1"  # the report's folder among the parent run's artifacts
-MLFLOW_TABLE = f"{ARTIFACT_DIR}/table1.json"  # the table logged with log_table
-RETIMED = "retimed.json"  # under ARTIFACT_DIR: the CPU times re-measured by rerun_timings
-CONFIG_ARTIFACT = "config.yaml"  # the sweep's resolved config, on its parent run
-TAG_CLAIM = "qlambda.claim."  # + number: "PASS 1.21 [1.15, 1.30]" on the parent run
-EXIT_OK, EXIT_CLAIM_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+from jobs.report import claims as claims_mod
+from jobs.report import figures, results, stats, tables
+from jobs.report import page as pages
+from jobs.report.results import quiet_mlflow
+from jobs.run.grid import REPORTS, parse_sweep
 
 
 @dataclass
@@ -177,7 +175,7 @@ def _compact(values: Sequence[str]) -> str:
 def grid_summary(selection, rows) -> list[tuple[str, str]]:
     points = list(selection.included) + [e.point for e in selection.excluded]
     grid = [("rows", "; ".join(r.system for r in rows))]
-    for name in ("maze_index", "seed") + tuple(p for p in schema.POINT_PARAMS
+    for name in ("maze_index", "seed") + tuple(p for p in vocab.POINT_PARAMS
                                                if p not in ("maze_index", "seed")):
         values = [p.params[name] for p in points if name in p.params]
         if values:
@@ -210,11 +208,9 @@ def provenance(sweep) -> list[tuple[str, str]]:
 
 def draw_figures(rows, points, counts=None) -> dict[str, bytes]:
     """The report's PNGs; Figure 2 from ``counts``, or (none given) this code's own."""
-    from jobs.report import figures, stats
-
     return {
-        "fig4a": figures.figure_4a(rows, stats.curves_by_system(points, schema.C_REWARD)),
-        "fig4b": figures.figure_4b(rows, stats.curves_by_system(points, schema.C_CPU)),
+        "fig4a": figures.figure_4a(rows, stats.curves_by_system(points, vocab.C_REWARD)),
+        "fig4b": figures.figure_4b(rows, stats.curves_by_system(points, vocab.C_CPU)),
         "fig2": figures.figure_2(counts) if counts else figures.figure_2_of_this_code(),
         "cpu_by_lambda": figures.cpu_by_lambda(rows),
         "perf_by_lambda": figures.perf_by_lambda(rows),
@@ -233,8 +229,6 @@ def claims_markdown(claims) -> str:
 def readme_markdown(sweep, notes, lines, verdicts) -> str:
     """Table 1 beside the paper's and the claims' verdicts, with the commands that made them:
     the section the README shows."""
-    from jobs.report import tables
-
     preset = "" if sweep.preset in ("table1", "?") else f" experiment={sweep.preset}"
     verdict_lines = [f"{c.number}. **{c.verdict}** {c.statement} {c.headline} (test: "
                      f"{c.test}. {c.evidence})" for c in verdicts]
@@ -249,10 +243,6 @@ def readme_markdown(sweep, notes, lines, verdicts) -> str:
 def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
           retime_notes=()) -> Report:
     """Write every file of the report into ``out_dir`` (created if absent)."""
-    from jobs.report import claims as claims_mod
-    from jobs.report import page as report
-    from jobs.report import stats, tables
-
     rows = stats.table_rows(selection.included)
     lines = tables.table_lines(rows)
     verdicts = claims_mod.check_claims(rows)
@@ -281,8 +271,8 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
             "left_out": left_out}), indent=2, ensure_ascii=False) + "\n",
     }
     if retimed:
-        texts[RETIMED] = json.dumps(retimed, indent=2, sort_keys=True) + "\n"
-    page = report.ReportPage(
+        texts[vocab.A_RETIMED] = json.dumps(retimed, indent=2, sort_keys=True) + "\n"
+    page = pages.ReportPage(
         title=f"Table 1 reproduction: {sweep.preset} sweep {sweep.run_id[:8]}",
         subtitle=notes[0], status=" ".join(notes[1:-1 - len(retime_notes)]),
         partial=selection.partial, lines=lines, claims=verdicts, figures=images,
@@ -292,7 +282,7 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
         provenance=provenance(sweep), parent_params=sweep.params, parent_tags=sweep.tags,
         timing=[(e.point.run_id, e.point.describe, e.reason) for e in selection.timed_elsewhere],
         timing_note=" ".join(notes[-1 - len(retime_notes):]))
-    texts["report.html"] = report.render(page)
+    texts["report.html"] = pages.render(page)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = {}
     for name, text in texts.items():
@@ -321,8 +311,6 @@ def _json_safe(value):
 
 def _download_json_or_yaml(client, run_id: str, path: str):
     """An artifact of the parent run, parsed (None if it is not there or not readable)."""
-    from jobs.report.results import quiet_mlflow
-
     folder = os.path.dirname(path)
     try:
         if path not in {f.path for f in client.list_artifacts(run_id, folder or None)}:
@@ -357,7 +345,7 @@ def retime(sweep, selection, config) -> tuple[dict, list[str]]:
     try:
         specs = {spec.key: spec for spec in parse_sweep(config).specs}
     except Exception as exc:  # noqa: BLE001 - an old or foreign config: say so, do not guess
-        return {}, [f"rerun_timings: nothing re-timed: the sweep's {CONFIG_ARTIFACT} cannot be "
+        return {}, [f"rerun_timings: nothing re-timed: the sweep's {vocab.A_CONFIG} cannot be "
                     f"read as a sweep ({type(exc).__name__}: {exc})."]
     retimed, failed = {}, []
     mazes: dict = {}
@@ -371,7 +359,7 @@ def retime(sweep, selection, config) -> tuple[dict, list[str]]:
         maze = mazes.get(key) or mazes.setdefault(key, qlambda.generate_maze(
             **spec.maze_kwargs()))
         result = qlambda.run_one(maze, **spec.run_kwargs())
-        recorded = (point.metrics.get(schema.M_FINAL), point.metrics.get(schema.M_TOTAL))
+        recorded = (point.metrics.get(vocab.M_FINAL), point.metrics.get(vocab.M_TOTAL))
         if (result.final_performance, result.total_performance) != recorded:
             failed.append(f"{point.describe}: the re-run learns differently (total "
                           f"{result.total_performance:.6g}, recorded {recorded[1]:.6g})")
@@ -393,8 +381,6 @@ def retime(sweep, selection, config) -> tuple[dict, list[str]]:
 
 
 def _mlflow_table(lines) -> dict[str, list]:
-    from jobs.report import tables
-
     records = tables.records(lines)
     return {col: [None if r[col] == "" else r[col] for r in records]
             for col in tables.CSV_COLUMNS}
@@ -405,18 +391,13 @@ def log_to_parent(report: Report) -> None:
     as a tag, and each claim as a tag (verdict, statistic, interval) and metrics
     (``claim_<n>_statistic``, ``_low``, ``_high``). Rebuilding a report replaces the earlier
     one instead of appending to it."""
-    from mlflow import MlflowClient
-    from mlflow.entities import Metric, RunTag
-
-    from jobs.report import claims as claims_mod
-    from jobs.report.results import quiet_mlflow
-
     client = MlflowClient(tracking_uri=report.sweep.tracking_uri)
     run_id = report.sweep.run_id
     with quiet_mlflow():
         _log_files(client, run_id, report)
-    tags = [RunTag(schema.TAG_CLAIMS, claims_mod.summary(report.claims))]
-    tags += [RunTag(f"{TAG_CLAIM}{c.number}", f"{c.verdict} {c.headline}") for c in report.claims]
+    tags = [RunTag(vocab.TAG_CLAIMS, claims_mod.summary(report.claims))] if report.claims else []
+    tags += [RunTag(f"{vocab.TAG_CLAIM}{c.number}", f"{c.verdict} {c.headline}")
+             for c in report.claims]
     now = int(datetime.now(UTC).timestamp() * 1000)
     metrics = [Metric(f"claim_{c.number}_{name}", value, now, 0) for c in report.claims
                for name, value in (("statistic", c.statistic), ("low", c.low), ("high", c.high))
@@ -426,19 +407,17 @@ def log_to_parent(report: Report) -> None:
 
 
 def _log_files(client, run_id: str, report: Report) -> None:
-    import pandas as pd
-
     for path in report.files.values():  # only ours: --out may name a folder holding more
-        client.log_artifact(run_id, str(path), ARTIFACT_DIR)
+        client.log_artifact(run_id, str(path), vocab.A_REPORT_DIR)
     data = _mlflow_table(report.lines)
-    existing = {f.path for f in client.list_artifacts(run_id, ARTIFACT_DIR)}
-    if MLFLOW_TABLE in existing:  # log_table would append to it: overwrite in its format
+    existing = {f.path for f in client.list_artifacts(run_id, vocab.A_REPORT_DIR)}
+    if vocab.A_TABLE in existing:  # log_table would append to it: overwrite in its format
         with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / Path(MLFLOW_TABLE).name
+            path = Path(tmp) / Path(vocab.A_TABLE).name
             pd.DataFrame(data).to_json(path, orient="split", index=False, date_format="iso")
-            client.log_artifact(run_id, str(path), ARTIFACT_DIR)
+            client.log_artifact(run_id, str(path), vocab.A_REPORT_DIR)
     else:
-        client.log_table(run_id, data=data, artifact_file=MLFLOW_TABLE)
+        client.log_table(run_id, data=data, artifact_file=vocab.A_TABLE)
 
 
 # --- entry points -----------------------------------------------------------------------
@@ -447,8 +426,8 @@ def _log_files(client, run_id: str, report: Report) -> None:
 def default_out_dir(tracking_uri: str, parent_run_id: str) -> Path:
     """Beside a local SQLite store, where the sweep puts its reports (<store dir>/reports/
     <parent run id>); for any other store, reports/<parent run id> in the cwd."""
-    if tracking_uri.startswith("sqlite:///"):
-        database = Path(tracking_uri[len("sqlite:///"):])
+    database = vocab.sqlite_path(tracking_uri)
+    if database is not None:
         if database.parent.is_dir() and os.access(database.parent, os.W_OK):
             return database.parent / "reports" / parent_run_id
     return Path("reports") / parent_run_id
@@ -466,128 +445,61 @@ def report_for_sweep(tracking_uri: str, experiment_name: str | None, parent_run_
     data (default: counted from the real learners, once per version of the code).
     ``rerun_timings``: re-time the runs another code version or host timed (see the module
     docstring); None: as the sweep's config says. Re-timings logged earlier are always
-    used. Raises ReportError (one-line message) on bad input: no such store, experiment or
+    used. Raises UserError (one-line message) on bad input: no such store, experiment or
     run, or an empty sweep.
     """
-    from jobs.report import results
-
     sweep, selection = results.load(tracking_uri, experiment_name, parent_run_id,
                                     accept_code_versions=accept_code_versions)
     client = results.client_for(tracking_uri)
-    retimed = _download_json_or_yaml(client, sweep.run_id, f"{ARTIFACT_DIR}/{RETIMED}") or {}
+    retimed = _download_json_or_yaml(client, sweep.run_id,
+                                     f"{vocab.A_REPORT_DIR}/{vocab.A_RETIMED}") or {}
     retimed = {k: v for k, v in retimed.items() if isinstance(v, dict) and "cpu_time_s" in v}
     selection = results.apply_retimings(selection, retimed, sweep)
     notes = []
     if rerun_timings is None and selection.timed_elsewhere:
         rerun_timings = wants_retiming(_download_json_or_yaml(client, sweep.run_id,
-                                                              CONFIG_ARTIFACT))
+                                                              vocab.A_CONFIG))
     if rerun_timings and selection.timed_elsewhere:
-        config = _download_json_or_yaml(client, sweep.run_id, CONFIG_ARTIFACT)
+        config = _download_json_or_yaml(client, sweep.run_id, vocab.A_CONFIG)
         if config is None:
             notes.append(f"rerun_timings: nothing re-timed: the sweep recorded no "
-                         f"{CONFIG_ARTIFACT} to take its runs' settings from.")
+                         f"{vocab.A_CONFIG} to take its runs' settings from.")
         else:
             fresh, notes = retime(sweep, selection, config)
             retimed |= fresh
             selection = results.apply_retimings(selection, retimed, sweep)
     out = Path(out_dir) if out_dir is not None else default_out_dir(tracking_uri, sweep.run_id)
-    report = build(sweep, selection, out, counts=counts, retimed=retimed, retime_notes=notes)
+    kind = report_module(_download_json_or_yaml(client, sweep.run_id, vocab.A_CONFIG))
+    report = kind.build(sweep, selection, out, counts=counts, retimed=retimed,
+                        retime_notes=notes)
     if log:
         log_to_parent(report)
     if echo:
-        print(summary_text(report), file=sys.stdout if echo is True else echo, flush=True)
+        print(kind.summary_text(report), file=sys.stdout if echo is True else echo, flush=True)
     return report
+
+
+def report_module(config):
+    """The module that builds a sweep's report, as its recorded config's ``report`` says:
+    this one for ``true`` (Table 1), or ``jobs.report.<name>`` for a preset's own
+    (``report: beyond | scale``: its ``build`` and ``summary_text``, without the paper's
+    claims). An old sweep without a config is Table 1's."""
+    import importlib
+
+    name = config.get("report") if isinstance(config, dict) else None
+    if isinstance(name, str) and name != "table1" and name in REPORTS:
+        return importlib.import_module(f"jobs.report.{name}")
+    return sys.modules[__name__]
 
 
 def summary_text(report: Report) -> str:
     """What the terminal shows: the table, the status, the claims and where things went."""
-    from jobs.report import tables
-
     out = notes_for(report.sweep, report.selection) + [
         "", tables.plain(report.lines), ""]
     out += [f"  claim {c.number}: {c.verdict:12}  {c.statement}  {c.headline}  [{c.evidence}]"
             for c in report.claims]
     out += ["", f"report: {report.html}"]
     if report.logged:
-        out.append(f"logged to parent run {report.sweep.run_id} under artifacts {ARTIFACT_DIR}/")
+        out.append(f"logged to parent run {report.sweep.run_id} under artifacts "
+                   f"{vocab.A_REPORT_DIR}/")
     return "\n".join(out)
-
-
-def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    from jobs.report.results import default_tracking_uri
-
-    parser = argparse.ArgumentParser(
-        prog="python -m jobs.table1",
-        description="Table 1, Figures 4A/4B/2 and the paper's claims from a sweep in MLflow.")
-    parser.add_argument("--parent-run", metavar="RUN_ID",
-                        help="the sweep's parent run (default: the latest sweep)")
-    parser.add_argument("--experiment", metavar="NAME",
-                        help=f"MLflow experiment (default: {schema.DEFAULT_EXPERIMENT}, or the "
-                             "parent run's)")
-    parser.add_argument("--tracking-uri", metavar="URI", default=None,
-                        help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else "
-                             f"{default_tracking_uri()})")
-    parser.add_argument("--out", metavar="DIR",
-                        help="where to write the files (default: <store dir>/reports/<parent "
-                             "run id> beside a local SQLite store, else reports/<parent run id>)")
-    parser.add_argument("--strict", action="store_true",
-                        help="exit 1 if a claim FAILs (INCONCLUSIVE and N/A are not failures)")
-    parser.add_argument("--accept-code-versions", action="store_true",
-                        help="average in runs from another code version when their results "
-                             "version matches (they are still listed)")
-    parser.add_argument("--rerun-timings", action="store_true", default=None,
-                        help="re-time here the runs in the table that another code version or "
-                             "host timed (default: as the sweep's rerun_timings says)")
-    parser.add_argument("--no-log", action="store_true",
-                        help="write the files only; do not log them to the parent run")
-    parser.add_argument("--debug", action="store_true",
-                        help="show tracebacks instead of one-line errors (or QLAMBDA_DEBUG=1)")
-    return parser.parse_args(argv)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from jobs.errors import EXIT_INTERNAL, debug_requested, one_line
-
-    args = parse_args(argv)
-    from jobs.report.results import default_tracking_uri
-
-    tracking_uri = args.tracking_uri or default_tracking_uri()
-    experiment = args.experiment or (None if args.parent_run else schema.DEFAULT_EXPERIMENT)
-    debug = args.debug or debug_requested([])
-    try:
-        report = report_for_sweep(tracking_uri, experiment, args.parent_run, out_dir=args.out,
-                                  log=not args.no_log, echo=True,
-                                  accept_code_versions=args.accept_code_versions,
-                                  rerun_timings=args.rerun_timings)
-    except ReportError as err:
-        print(f"table1: error: {one_line(err)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except Exception as err:  # noqa: BLE001 - the command line's boundary: one line each
-        if debug:
-            raise
-        from mlflow.exceptions import MlflowException
-
-        store = isinstance(err, (MlflowException, OSError))  # the store refused or broke
-        what = "error" if store else "internal error"
-        print(f"table1: {what}: {type(err).__name__}: {one_line(err)} "
-              "(--debug shows the traceback)", file=sys.stderr)
-        return EXIT_BAD_INPUT if store else EXIT_INTERNAL
-    if args.strict and report.failed_claims:
-        numbers = ", ".join(str(c.number) for c in report.failed_claims)
-        print(f"table1: --strict: claim(s) {numbers} FAILED", file=sys.stderr)
-        return EXIT_CLAIM_FAILED
-    return EXIT_OK
-
-
-def exit_fast(code: int) -> None:
-    """Exit without the interpreter's last garbage collection, which walks every object a
-    1,000-run report made (~1 s); the OS frees them at once. Only that walk is skipped:
-    atexit handlers (MLflow's, logging's) still run, and the report's files are closed."""
-    import gc
-
-    gc.freeze()
-    sys.exit(code)
-
-
-if __name__ == "__main__":
-    exit_fast(main())

@@ -17,7 +17,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from jobs import schema
+from jobs import vocab
 from jobs.report import paper
 from jobs.report.stats import Ratio, Row, Stat, geometric_ratio, ratio_of_means
 
@@ -106,14 +106,14 @@ def table_lines(rows: Sequence[Row]) -> list[TableLine]:
         theirs = table.get(row.base_system)
         if theirs is not None and not math.isclose(theirs.beta, row.beta, abs_tol=1e-12):
             theirs = None
-        ratio = (geometric_ratio(row.paired(schema.M_CPU), q.paired(schema.M_CPU))
+        ratio = (geometric_ratio(row.paired(vocab.M_CPU), q.paired(vocab.M_CPU))
                  if q is not None else Ratio.none())
         paper_ratio = paper.time_ratio_to_q(table, row.base_system) if theirs else math.nan
         fast_pw = pw_fast = None
         if row.algorithm == "fast" and (pw := _partner(rows, row, "pw")) is not None:
-            fast_pw = ratio_of_means(row.paired(schema.M_TOTAL), pw.paired(schema.M_TOTAL))
+            fast_pw = ratio_of_means(row.paired(vocab.M_TOTAL), pw.paired(vocab.M_TOTAL))
         if row.algorithm == "pw" and (fast := _partner(rows, row, "fast")) is not None:
-            pw_fast = geometric_ratio(row.paired(schema.M_CPU), fast.paired(schema.M_CPU))
+            pw_fast = geometric_ratio(row.paired(vocab.M_CPU), fast.paired(vocab.M_CPU))
         lines.append(TableLine(row, theirs, ratio, paper_ratio, fast_pw, pw_fast))
     return lines
 

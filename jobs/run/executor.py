@@ -8,8 +8,8 @@ the actors' computing. A run that raises is retried, then recorded FAILED; a dea
 replaced and its runs redone; SIGINT/SIGTERM stops dispatching, records what already
 finished, marks what was in flight KILLED and returns.
 
-Before a point is started its child run is created and checked as a claim (``Tracker.holder``):
-if another driver running an overlapping grid holds the point, our claim is withdrawn and the
+Before a point is started its child run is created and checked as a lease (``Tracker.holder``):
+if another driver running an overlapping grid holds the point, our lease is withdrawn and the
 point waits; it is counted as done elsewhere once that run FINISHED, and taken back if the
 other driver dies or gives up. So two drivers on one grid leave one FINISHED run per point.
 
@@ -37,19 +37,28 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import ray
+from tqdm import tqdm
 
 try:  # Ray's private helper (it may move): where a local Ray keeps its sessions
     from ray._common.utils import get_default_ray_temp_dir
 except ImportError:
     get_default_ray_temp_dir = None
+try:  # Ray's private GCS client (it may move): without it ray.init has to tell
+    import grpc
+    from ray.core.generated import gcs_service_pb2, gcs_service_pb2_grpc
+except ImportError:
+    grpc = None
 
+from jobs import vocab
 from jobs.errors import SetupError, UserError
-from jobs.run.grid import ClusterOptions, RunSpec
-from jobs.run.spool import Spool
-from jobs.run.tracking import FAILED, FINISHED, HEARTBEAT_S, KILLED, Tracker
+
+if TYPE_CHECKING:  # types only: the driver (jobs.run.sweep) hands them in
+    from jobs.run.grid import ClusterOptions, RunSpec
+    from jobs.run.spool import Spool
+    from jobs.run.tracking import Tracker
 from qlambda import KernelCompileError
 
 WAIT_S = 0.25  # the loop's tick: how fast it notices a signal with nothing finishing
@@ -271,10 +280,7 @@ def probe_address(address: str, timeout_s: float) -> None:
 def _probe_gcs(address: str, hostport: str, timeout_s: float) -> None:
     """Ask the GCS for its cluster id: a port that accepts TCP (a proxy, another service)
     but is no Ray head would otherwise keep ray.init retrying, and printing, for a minute."""
-    try:
-        import grpc
-        from ray.core.generated import gcs_service_pb2, gcs_service_pb2_grpc
-    except ImportError:  # Ray's private modules moved: ray.init will have to tell
+    if grpc is None:  # Ray's private modules moved: ray.init will have to tell
         return
     channel = grpc.insecure_channel(hostport)
     try:
@@ -490,12 +496,14 @@ class Workers:
 
 # --- one sweep's loop --------------------------------------------------------------------------
 TRACED_STEPS_MAX = 100  # PW's traced SAPs counted at most this many steps back
+LAZY = ("fast", "watkins", "sarsa", "true_online_sarsa")  # O(|A|) a step: Fast Q(lambda)'s cost
 
 
 def run_cost(spec: RunSpec) -> float:
     """A run's expected CPU in steps of Q-learning, to dispatch the longest runs first.
 
-    Per step: Q-learning 1; Fast Q(lambda) 2 (about the same at every lambda: Table 1);
+    Per step: Q-learning 1; Fast Q(lambda) and the lazy learners beyond the paper 2 (about
+    the same at every lambda: Table 1, jobs.bench --beyond);
     PW Q(lambda) 1 + n / 4, with n the steps a trace takes to decay by gamma lambda below
     the cutoff (at most TRACED_STEPS_MAX; a maze walk revisits its SAPs, so the traced ones
     stop growing); naive Q(lambda) 1 + every SAP / 30. Measured (Table 1, 5M steps): Q
@@ -504,11 +512,12 @@ def run_cost(spec: RunSpec) -> float:
     gamma_lambda = spec.gamma * spec.lam
     if spec.algorithm == "q" or gamma_lambda <= 0.0:
         per_step = 1.0
-    elif spec.algorithm == "fast":
+    elif spec.algorithm in LAZY:
         per_step = 2.0
     elif spec.algorithm == "pw":
-        traced = (math.log(spec.cutoff) / math.log(gamma_lambda)
-                  if 0.0 < spec.cutoff < 1.0 and gamma_lambda < 1.0 else TRACED_STEPS_MAX)
+        cutoff = spec.option("cutoff")
+        traced = (math.log(cutoff) / math.log(gamma_lambda)
+                  if 0.0 < cutoff < 1.0 and gamma_lambda < 1.0 else TRACED_STEPS_MAX)
         per_step = 1.0 + min(traced, TRACED_STEPS_MAX) / 4
     else:
         per_step = 1.0 + 4 * spec.maze_size ** 2 / 30
@@ -558,8 +567,6 @@ class Progress:
         self.last_line = self.started
         self.bar = None
         if total and self.stream.isatty():
-            from tqdm import tqdm
-
             self.bar = tqdm(total=total, unit="run", file=self.stream, dynamic_ncols=True,
                             smoothing=0.05, desc="sweep")
 
@@ -605,7 +612,7 @@ class Executor:
         self.out = Outcome()
         self._signal: int | None = None
         self._polled = self._beat = time.monotonic()
-        self.concurrent = False  # another sweep is (or was) at work: check every claim
+        self.concurrent = False  # another sweep is (or was) at work: check every lease
         self._rivals_polled = float("-inf")
         self.phase = RunPhase(processes)
 
@@ -629,7 +636,7 @@ class Executor:
         try:
             if self._poll_rivals():
                 # a newcomer: wait until every running driver has seen our parent run (they
-                # poll every RIVALS_POLL_S), so any claim they made unchecked is older than
+                # poll every RIVALS_POLL_S), so any lease they took unchecked is older than
                 # ours and our checks find it
                 time.sleep(RIVALS_POLL_S + 1.0)
             while (self.queue or self.inflight or self.deferred) and self._signal is None:
@@ -690,7 +697,7 @@ class Executor:
         if self.deferred and now - self._polled >= DEFERRED_POLL_S:
             self._polled = now
             self._poll_deferred()
-        if now - self._beat >= HEARTBEAT_S:
+        if now - self._beat >= vocab.HEARTBEAT_S:
             self._beat = now
             self.tracker.heartbeat(self.parent_id)
         if self.progress:
@@ -699,16 +706,16 @@ class Executor:
 
     def _poll_rivals(self) -> bool:
         """Look for another sweep on the experiment (at most every RIVALS_POLL_S); once one
-        is seen, every claim of this sweep is checked."""
+        is seen, every lease of this sweep is checked."""
         if not self.concurrent and time.monotonic() - self._rivals_polled >= RIVALS_POLL_S:
             self._rivals_polled = time.monotonic()
             self.concurrent = self.tracker.rivals(self.parent_id)
         return self.concurrent
 
-    def _claim(self, task: Task) -> bool:
-        """Create the point's child run; False if another driver holds the point (our claim
+    def _lease(self, task: Task) -> bool:
+        """Create the point's child run; False if another driver holds the point (our lease
         is withdrawn, and the point waits in ``deferred`` or is done already)."""
-        concurrent = self._poll_rivals()  # before creating: a claim unchecked is older
+        concurrent = self._poll_rivals()  # before creating: a lease unchecked is older
         run_id = self.tracker.start_child(task.spec, self.parent_id, self.child_tags)
         holder = (self.tracker.holder(task.spec, run_id, self.parent_id, self.since_ms)
                   if concurrent else None)
@@ -717,7 +724,7 @@ class Executor:
             self.open[task.key] = task
             return True
         self.tracker.withdraw(run_id)
-        if holder.info.status == FINISHED:
+        if holder.info.status == vocab.FINISHED:
             self._elsewhere(task, holder.info.run_id)
         else:
             self.deferred[task.key] = (task, holder.info.run_id)
@@ -725,7 +732,7 @@ class Executor:
 
     def _elsewhere(self, task: Task, run_id: str) -> None:
         self.out.elsewhere += 1
-        self.out.runs[task.key] = {"run_id": run_id, "status": FINISHED, "skipped": True,
+        self.out.runs[task.key] = {"run_id": run_id, "status": vocab.FINISHED, "skipped": True,
                                         "elsewhere": True}
 
     def _poll_deferred(self) -> None:
@@ -734,10 +741,10 @@ class Executor:
         parents: dict[str, bool] = {}  # the holders' sweeps, each looked up once a poll
         for key, (task, holder_id) in list(self.deferred.items()):
             run = self.tracker.run_status(holder_id)
-            if run is not None and run.info.status == FINISHED:
+            if run is not None and run.info.status == vocab.FINISHED:
                 del self.deferred[key]
                 self._elsewhere(task, holder_id)
-            elif run is None or not self.tracker.claim_live(run, parents):
+            elif run is None or not self.tracker.lease_live(run, parents):
                 del self.deferred[key]
                 self.queue.appendleft(task)
 
@@ -747,7 +754,7 @@ class Executor:
             if slot is None:
                 return
             task = self.queue.popleft()
-            if task.run_id is None and not self._claim(task):
+            if task.run_id is None and not self._lease(task):
                 continue  # another driver holds this point
             task.attempts += 1
             self.phase.start()  # at the first run
@@ -787,7 +794,7 @@ class Executor:
         self.open.pop(task.key, None)
         self.out.finished += 1
         self.out.cpu_seconds += float(payload["result"].get("cpu_time_s", 0.0))
-        self.out.runs[task.key] = {"run_id": task.run_id, "status": FINISHED}
+        self.out.runs[task.key] = {"run_id": task.run_id, "status": vocab.FINISHED}
 
     def _retry(self, task: Task, error: str, details: str) -> None:
         if task.attempts < self.max_attempts and self._signal is None:
@@ -800,7 +807,7 @@ class Executor:
         self.tracker.fail_child(task.run_id, task.spec, error, details, task.attempts)
         self.open.pop(task.key, None)
         self.out.failed.append(f"{task.spec.label()} ({task.key}): {error}")
-        self.out.runs[task.key] = {"run_id": task.run_id, "status": FAILED}
+        self.out.runs[task.key] = {"run_id": task.run_id, "status": vocab.FAILED}
 
     def _stop(self) -> None:
         """Interrupted: record results that already arrived, stop the actors, and mark every
@@ -815,7 +822,7 @@ class Executor:
         for task in list(self.open.values()):
             self.tracker.kill_child(task.run_id, task.spec)
             self.out.killed += 1
-            self.out.runs[task.key] = {"run_id": task.run_id, "status": KILLED}
+            self.out.runs[task.key] = {"run_id": task.run_id, "status": vocab.KILLED}
         self.open.clear()
 
     def _abandon(self) -> None:

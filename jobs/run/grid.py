@@ -23,21 +23,24 @@ from dataclasses import dataclass
 from typing import Any
 
 import qlambda
+from jobs import vocab
 from jobs.errors import UserError
-from jobs.schema import system_name
+from jobs.vocab import system_name
 from qlambda import learners
 
 KEY_LENGTH = 16  # hex digits of sha256: 64 bits, no collision in any sweep we will ever run
-TRACES = learners.TRACES
 PAIRINGS = ("zip", "product")
-PW_RATES = learners.OPTIONS["pw_rate"].check.choices
 TRACKING_SCHEMES = ("http", "https", "sqlite", "postgresql", "mysql", "mssql", "databricks")
 
 
 # --- the run -------------------------------------------------------------------------
 @dataclass(frozen=True)
 class RunSpec:
-    """Everything that determines one run's result; plain data, crosses the Ray boundary."""
+    """Everything that determines one run's result; plain data, crosses the Ray boundary.
+
+    The learner's options are the registry's (qlambda/learners/registry.py): the common ones
+    are fields (lam, beta, gamma, alpha0, trace), the learner's own are ``options``, (name,
+    value) pairs sorted by name, every one of them, defaults filled in."""
 
     algorithm: str
     lam: float
@@ -45,10 +48,7 @@ class RunSpec:
     gamma: float
     alpha0: float
     trace: str
-    cutoff: float
-    rescale_threshold: float
-    trace_floor: float | None  # None: the core's rule (rescale_threshold ** 2)
-    pw_rate: str  # PW's learning rate: "current" (as printed) or "own" (each SAP's)
+    options: tuple[tuple[str, Any], ...]
     maze_index: int
     maze_seed: int
     maze_size: int
@@ -73,8 +73,25 @@ class RunSpec:
     def key(self) -> str:  # hashed once: a run's key is asked for a dozen times
         return run_key(self)
 
+    def option(self, name: str) -> Any:
+        """The value of the learner's own option ``name`` (KeyError: it has none)."""
+        return dict(self.options)[name]
+
+    def learner_options(self) -> dict[str, Any]:
+        """What make_learner takes besides the maze: the common options and its own."""
+        return dict(lam=self.lam, beta=self.beta, gamma=self.gamma, alpha0=self.alpha0,
+                    trace=self.trace, **dict(self.options))
+
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
+        """The run's record: its run key hashes it, its child run's params are it. Flat:
+        the fields and the learner's options (jobs.vocab.RECORDED_OPTIONS says which)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+             if f.name != "options"}
+        entry = learners.REGISTRY.get(self.algorithm)  # None: a learner of another version
+        defaults = entry.defaults() if entry else {}
+        d |= vocab.RECORDED_OPTIONS
+        d |= {name: value for name, value in self.options
+              if name in vocab.RECORDED_OPTIONS or value != defaults.get(name)}
         d["maze_start"] = list(self.maze_start) if self.maze_start else None
         d["maze_goal"] = list(self.maze_goal) if self.maze_goal else None
         return d
@@ -84,7 +101,11 @@ class RunSpec:
         d = dict(d)
         for k in ("maze_start", "maze_goal"):
             d[k] = tuple(d[k]) if d.get(k) else None
-        return cls(**d)
+        entry = learners.REGISTRY.get(d["algorithm"])
+        own = entry.options if entry else ()
+        d["options"] = tuple(sorted((o.name, d.get(o.name, o.default)) for o in own))
+        fields = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in fields})
 
     def canonical_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
@@ -96,15 +117,11 @@ class RunSpec:
 
     def run_kwargs(self) -> dict[str, Any]:
         """Arguments of qlambda.run_one besides the maze."""
-        return dict(algorithm=self.algorithm, lam=self.lam, beta=self.beta, steps=self.steps,
-                    seed=self.seed, gamma=self.gamma, alpha0=self.alpha0, trace=self.trace,
-                    cutoff=self.cutoff, rescale_threshold=self.rescale_threshold,
-                    trace_floor=self.trace_floor, pw_rate=self.pw_rate,
-                    goal_reward=self.goal_reward,
-                    step_reward=self.step_reward,
-                    monitor_every=self.monitor_every, final_window=self.final_window,
-                    p_max_start=self.p_max_start, p_max_end=self.p_max_end,
-                    reset_at_goal=self.reset_at_goal)
+        return dict(algorithm=self.algorithm, steps=self.steps, seed=self.seed,
+                    **self.learner_options(), goal_reward=self.goal_reward,
+                    step_reward=self.step_reward, monitor_every=self.monitor_every,
+                    final_window=self.final_window, p_max_start=self.p_max_start,
+                    p_max_end=self.p_max_end, reset_at_goal=self.reset_at_goal)
 
     def label(self) -> str:
         return f"{self.system} maze {self.maze_index} seed {self.seed}"
@@ -158,7 +175,7 @@ class Sweep:
     max_retries: int
     max_runs: int
     confirm: bool
-    report: bool
+    report: bool | str  # false: none; true: table1; or the name of a report in REPORTS
     debug: bool
     config: dict[str, Any]  # the resolved config, recorded on the parent run
 
@@ -289,20 +306,16 @@ def _cell(value: Any, name: str, size: int) -> tuple[int, int] | None:
     return (_int(value[0], f"{name}[0]", 1, size - 2), _int(value[1], f"{name}[1]", 1, size - 2))
 
 
-def _core_default(option: str) -> Any:
-    """A learner option's default in the registry, so `null` in the config records the real
-    value."""
-    return learners.OPTIONS[option].default
-
-
 # --- the sections ------------------------------------------------------------------------
 TOP_KEYS = ("maze", "systems", "run", "tracking", "cluster", "preset", "seeds", "rerun",
             "rerun_timings", "dry_run", "max_retries", "max_runs", "confirm", "report", "debug")
 MAZE_KEYS = ("size", "blocked", "seed", "count", "start", "goal")
-SYSTEM_KEYS = ("baseline", "algorithms", "lambdas", "betas", "pairing", "extra", "trace",
-               "cutoff", "rescale_threshold", "trace_floor", "pw_rate", "alpha0")
+# every learner option of the registry but those the grid sets (lam, beta) or run.gamma
+LEARNER_OPTIONS = tuple(name for name in learners.OPTIONS if name not in ("gamma", "lam", "beta"))
+SYSTEM_KEYS = ("baseline", "algorithms", "lambdas", "betas", "pairing", "extra", *LEARNER_OPTIONS)
 RUN_KEYS = ("steps", "gamma", "monitor_every", "final_window", "goal_reward", "step_reward",
-            "p_max_start", "p_max_end", "reset_at_goal")
+            "p_max_start", "p_max_end", "reset_at_goal", "steps_by_learner")
+REPORTS = ("table1", "beyond", "scale")  # the reports a sweep may end with (report: true: table1)
 TRACKING_KEYS = ("uri", "store_dir", "experiment", "curve_every", "timeout_s", "retry_timeout_s")
 CLUSTER_KEYS = ("address", "num_cpus", "num_workers", "inflight_per_worker",
                 "connect_timeout_s", "start_timeout_s", "dashboard", "ship_code")
@@ -313,12 +326,12 @@ def parse_sweep(config: Mapping[str, Any]) -> Sweep:
     """Validate a resolved config (plain dict) into a Sweep; UserError names the bad key."""
     top = _Section(config, "", TOP_KEYS)
     mazes = _mazes(_Section(top.raw("maze"), "maze", MAZE_KEYS))
-    systems = _systems(_Section(top.raw("systems"), "systems", SYSTEM_KEYS))
     run = _run(_Section(top.raw("run"), "run", RUN_KEYS))
+    systems = _systems(_Section(top.raw("systems"), "systems", SYSTEM_KEYS), run["gamma"])
     seeds = [_int(s, f"seeds[{i}]", 0, 2**32 - 1) for i, s in enumerate(top.list("seeds"))]
     if not seeds:
         raise UserError("the grid is empty: seeds=[]")
-    _core_accepts(systems, run, seeds[0])
+    _core_accepts(run, seeds[0])
     max_runs, confirm = top.int("max_runs", 1), top.bool("confirm")
     n_runs = len(mazes) * len(systems) * len(seeds)  # before expanding: a typo may mean 10^6
     if n_runs > max_runs and not confirm:
@@ -333,32 +346,61 @@ def parse_sweep(config: Mapping[str, Any]) -> Sweep:
         cluster=_cluster(_Section(top.raw("cluster"), "cluster", CLUSTER_KEYS)),
         rerun=top.bool("rerun"), dry_run=top.bool("dry_run"),
         max_retries=top.int("max_retries", 0, 100), max_runs=max_runs,
-        confirm=confirm, report=top.bool("report"), debug=top.bool("debug"),
+        confirm=confirm, report=_report(top), debug=top.bool("debug"),
         config=dict(config),
     )
     return sweep
 
 
 def _mazes(sec: _Section) -> list[dict[str, Any]]:
-    size = sec.int("size", 4, 4096)
+    """maze.count mazes of each maze.size (one size, or a list of sizes: experiment=scale)."""
+    raw = sec.raw("size")
+    sizes = ([_int(x, f"maze.size[{i}]", 4, 4096) for i, x in enumerate(raw)]
+             if isinstance(raw, (list, tuple)) else [sec.int("size", 4, 4096)])
+    if not sizes:
+        raise UserError("the grid is empty: maze.size=[]")
     blocked = sec.float("blocked", 0.0, 0.9)
     seed = sec.int("seed", 0, 2**32 - 1)
     count = sec.int("count", 0, 100_000)
     if count == 0:
         raise UserError("the grid is empty: maze.count=0")
-    start = _cell(sec.raw("start"), "maze.start", size)
-    goal = _cell(sec.raw("goal"), "maze.goal", size)
-    if start is not None and start == goal:
-        raise UserError(f"maze.start and maze.goal are the same cell {list(start)}")
-    try:  # the core knows best what a valid maze is: ask it once, before anything starts
-        qlambda.generate_maze(0, size=size, blocked=blocked, seed=seed, start=start, goal=goal)
-    except ValueError as exc:
-        raise UserError(f"maze: {exc}") from exc
-    return [dict(maze_index=i, maze_seed=seed, maze_size=size, maze_blocked=blocked,
-                 maze_start=start, maze_goal=goal) for i in range(count)]
+    mazes = []
+    for size in dict.fromkeys(sizes):
+        start = _cell(sec.raw("start"), "maze.start", size)
+        goal = _cell(sec.raw("goal"), "maze.goal", size)
+        if start is not None and start == goal:
+            raise UserError(f"maze.start and maze.goal are the same cell {list(start)}")
+        try:  # the core knows best what a valid maze is: ask it once a size, before anything
+            # starts (10 s at 1000 x 1000, the core's generator is Python)
+            qlambda.generate_maze(0, size=size, blocked=blocked, seed=seed, start=start,
+                                  goal=goal)
+        except ValueError as exc:
+            raise UserError(f"maze: {exc}" + (f" (size {size})" if len(sizes) > 1 else "")) \
+                from exc
+        mazes += [dict(maze_index=i, maze_seed=seed, maze_size=size, maze_blocked=blocked,
+                       maze_start=start, maze_goal=goal) for i in range(count)]
+    return mazes
 
 
-def _system(algorithm: Any, lam: Any, beta: Any, name: str) -> tuple[str, float, float]:
+SYSTEM_FIELDS = ("algorithm", "lam", "beta")  # a system of systems.baseline, systems.extra
+
+
+def _system(sec: _Section, name: str, lam_default: Any = _MISSING) -> dict[str, Any]:
+    """One explicit system (systems.baseline, systems.extra[i]): its algorithm, lam, beta and
+    any option of its own learner."""
+    algorithm = sec.raw("algorithm")
+    lam = sec.raw("lam") if lam_default is _MISSING or "lam" in sec.data else lam_default
+    algorithm, lam, beta = _grid_point(algorithm, lam, sec.raw("beta"), name)
+    takes = [k for k in LEARNER_OPTIONS if k in learners.entry(algorithm).defaults()]
+    for key in sorted(set(map(str, sec.data)) - set(SYSTEM_FIELDS) - set(takes)):
+        owners = [e.name for e in learners.REGISTRY.values() if key in {o.name for o in e.options}]
+        raise UserError(f"{name}.{key}: an option of {' and '.join(owners)}, not of "
+                        f"{algorithm} ({algorithm} takes: {', '.join(takes)})")
+    given = {k: sec.data[k] for k in sec.data if k not in SYSTEM_FIELDS}
+    return dict(algorithm=algorithm, lam=lam, beta=beta, given=given, where=name)
+
+
+def _grid_point(algorithm: Any, lam: Any, beta: Any, name: str) -> tuple[str, float, float]:
     if algorithm not in qlambda.ALGORITHMS:
         raise UserError(f"{name}.algorithm: {algorithm!r} is not one of "
                         f"{', '.join(qlambda.ALGORITHMS)}")
@@ -369,12 +411,14 @@ def _system(algorithm: Any, lam: Any, beta: Any, name: str) -> tuple[str, float,
     return algorithm, lam, beta
 
 
-def _systems(sec: _Section) -> list[dict[str, Any]]:
-    found: list[tuple[str, float, float]] = []
+def _systems(sec: _Section, gamma: float) -> list[dict[str, Any]]:
+    """The grid's systems, each with its learner's options validated by the registry: a
+    systems-level option (systems.cutoff, ...) goes to every system whose learner takes it
+    (null: the learner's default); a system of systems.extra may set its own learner's."""
+    found: list[dict[str, Any]] = []
     if not sec.optional("baseline"):
-        base = _Section(sec.raw("baseline"), "systems.baseline", ("algorithm", "lam", "beta"))
-        found.append(_system(base.raw("algorithm"), base.data.get("lam", 0.0), base.raw("beta"),
-                             "systems.baseline"))
+        base = _Section(sec.raw("baseline"), "systems.baseline", SYSTEM_FIELDS + LEARNER_OPTIONS)
+        found.append(_system(base, "systems.baseline", lam_default=0.0))
     algorithms = sec.list("algorithms")
     for i, a in enumerate(algorithms):
         if a not in qlambda.ALGORITHMS or a == "q":
@@ -395,24 +439,50 @@ def _systems(sec: _Section) -> list[dict[str, Any]]:
         pairs = list(zip(lambdas, betas, strict=True))
     else:
         pairs = [(lam, beta) for lam in lambdas for beta in betas]
-    found += [_system(a, lam, beta, "systems") for a in algorithms for lam, beta in pairs]
+    for a in algorithms:
+        for lam, beta in pairs:
+            algorithm, lam, beta = _grid_point(a, lam, beta, "systems")
+            found.append(dict(algorithm=algorithm, lam=lam, beta=beta, given={},
+                              where="systems"))
     for i, item in enumerate(sec.list("extra")):
-        ex = _Section(item, f"systems.extra[{i}]", ("algorithm", "lam", "beta"))
-        found.append(_system(ex.raw("algorithm"), ex.data.get("lam", 0.0), ex.raw("beta"),
-                             f"systems.extra[{i}]"))
+        ex = _Section(item, f"systems.extra[{i}]", SYSTEM_FIELDS + LEARNER_OPTIONS)
+        found.append(_system(ex, f"systems.extra[{i}]", lam_default=0.0))
     if not found:
         raise UserError("the grid is empty: no systems (systems.baseline is null and "
                         "systems.algorithms, systems.lambdas or systems.betas is empty)")
-    rescale = (_core_default("rescale_threshold") if sec.optional("rescale_threshold")
-               else sec.float("rescale_threshold", 0.0, 1.0, lo_open=True))
-    floor = (None if sec.optional("trace_floor")
-             else sec.float("trace_floor", 0.0, 1.0))
-    options = dict(trace=sec.str("trace", TRACES),
-                   cutoff=sec.float("cutoff", 0.0, 1.0, lo_open=True),
-                   rescale_threshold=float(rescale), trace_floor=floor,
-                   pw_rate=sec.str("pw_rate", PW_RATES),
-                   alpha0=sec.float("alpha0", 0.0, 1.0, lo_open=True))
-    return [dict(algorithm=a, lam=lam, beta=beta, **options) for a, lam, beta in found]
+    shared = {}
+    for key in LEARNER_OPTIONS:  # checked here, by the registry's rule, naming the key
+        value = sec.data.get(key)
+        if value is not None:
+            shared[key] = _option(key, value, f"systems.{key}")
+    return [_learner(system, shared, gamma) for system in found]
+
+
+def _option(key: str, value: Any, name: str) -> Any:
+    if isinstance(value, float) or (isinstance(value, int) and not isinstance(value, bool)):
+        value = _float(value, name)  # one canonical number for the key (1 and 1.0, -0.0)
+    try:
+        return learners.OPTIONS[key].check(name, value)
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
+
+
+def _learner(system: dict[str, Any], shared: Mapping[str, Any], gamma: float) -> dict[str, Any]:
+    """A system's RunSpec fields: its common options and its own, validated by the registry."""
+    algorithm, where = system["algorithm"], system["where"]
+    entry = learners.entry(algorithm)
+    takes = {o.name for o in (*learners.COMMON, *entry.options)}
+    given = {k: v for k, v in shared.items() if k in takes}
+    given |= {k: _option(k, v, f"{where}.{k}") for k, v in system["given"].items()
+              if v is not None}
+    try:
+        params = learners.options_of(algorithm, gamma=gamma, lam=system["lam"],
+                                     beta=system["beta"], **given)
+    except ValueError as exc:
+        raise UserError(f"{where} ({system_name(algorithm, system['lam'])}): {exc}") from exc
+    own = tuple(sorted((o.name, params[o.name]) for o in entry.options))
+    return dict(algorithm=algorithm, lam=system["lam"], beta=system["beta"],
+                alpha0=float(params["alpha0"]), trace=params["trace"], options=own)
 
 
 def _run(sec: _Section) -> dict[str, Any]:
@@ -423,19 +493,43 @@ def _run(sec: _Section) -> dict[str, Any]:
                goal_reward=sec.float("goal_reward"), step_reward=sec.float("step_reward"),
                p_max_start=sec.float("p_max_start", 0.0, 1.0),
                p_max_end=sec.float("p_max_end", 0.0, 1.0), reset_at_goal=sec.bool("reset_at_goal"))
+    own = sec.data.get("steps_by_learner") or {}  # a learner's own run length (optional key)
+    if not isinstance(own, Mapping):
+        raise UserError(f"run.steps_by_learner: expected a mapping {{learner: steps}}, got "
+                        f"{_show(own)}")
+    for name in own:
+        if name not in qlambda.ALGORITHMS:
+            raise UserError(f"run.steps_by_learner.{name}: not a learner (one of "
+                            f"{', '.join(qlambda.ALGORITHMS)})")
+    run["steps_by_learner"] = {str(name): _int(n, f"run.steps_by_learner.{name}", 1, MAX_STEPS)
+                               for name, n in own.items()}
     return run
 
 
-def _core_accepts(systems: list[dict], run: dict, seed: int) -> None:
-    """Ask the core's own validators too, so nothing it would reject reaches a worker."""
-    gamma = run["gamma"]
-    for system in {tuple(sorted(s.items())) for s in systems}:
-        opts = dict(system)
-        name = opts.pop("algorithm")
-        try:
-            learners.options_of(name, gamma=gamma, **opts)
-        except ValueError as exc:
-            raise UserError(f"systems ({system_name(name, opts['lam'])}): {exc}") from exc
+def _run_of(run: Mapping[str, Any], algorithm: str) -> dict[str, Any]:
+    """The run of a learner: run.steps_by_learner's steps for it, if any, with monitor_every
+    and final_window clipped to them (a dense learner runs fewer steps: experiment=scale)."""
+    out = {k: v for k, v in run.items() if k != "steps_by_learner"}
+    steps = run.get("steps_by_learner", {}).get(algorithm)
+    if steps is not None:
+        out |= dict(steps=steps, monitor_every=min(out["monitor_every"], steps),
+                    final_window=min(out["final_window"], steps))
+    return out
+
+
+def _report(top: _Section) -> bool | str:
+    value = top.raw("report")
+    if isinstance(value, bool):
+        return value
+    if value not in REPORTS:
+        raise UserError(f"report: expected true, false or one of {', '.join(REPORTS)}, got "
+                        f"{_show(value)}")
+    return value
+
+
+def _core_accepts(run: dict, seed: int) -> None:
+    """Ask the core's own validator of the schedule too, so nothing it would reject reaches a
+    worker (the learners' options were validated by the registry in _systems)."""
     try:
         qlambda.Schedule(run["steps"], seed, run["goal_reward"], run["step_reward"],
                          run["monitor_every"], run["final_window"], run["p_max_start"],
@@ -451,7 +545,7 @@ def _expand(mazes: list[dict], systems: list[dict], run: dict,
     for maze in mazes:
         for seed in seeds:
             for system in systems:
-                spec = RunSpec(**maze, **system, **run, seed=seed)
+                spec = RunSpec(**maze, **system, **_run_of(run, system["algorithm"]), seed=seed)
                 specs.setdefault(spec.key, spec)  # the same point twice is one run
     return tuple(specs.values())
 

@@ -9,8 +9,7 @@ transaction per call, through MLflow's own engine, session maker (its SQLite pra
 busy timeout, its error codes, so ``Tracker._retry`` treats failures alike) and table
 definitions, with MLflow's own validation and value sanitizing. For jobs.table1,
 ``child_runs`` reads a sweep's runs in four queries, and ``curves`` one metric of many runs
-in one query (``SqlAlchemyStore.get_metric_history_bulk``) where the client API has one call
-per run and metric.
+in one core query where the client API has one call per run and metric.
 
 tests/test_sqlstore.py checks that each leaves or returns exactly what the client API does;
 it fails first if an MLflow upgrade changes what a run is made of. Anything else (a
@@ -20,24 +19,31 @@ tracking server, another database) goes through the client API.
 from __future__ import annotations
 
 import math
-import time
 import uuid
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
+from mlflow.entities import Metric, Param, Run, RunData, RunInfo, RunTag
+from mlflow.exceptions import MlflowException
+from mlflow.protos.databricks_pb2 import INVALID_PARAMETER_VALUE, RESOURCE_DOES_NOT_EXIST
+from mlflow.store.tracking.dbmodels import models
+from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
+from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME, MLFLOW_USER
+from mlflow.utils.uri import append_to_uri_path
+from mlflow.utils.validation import _validate_batch_log_data, _validate_param_keys_unique
 from sqlalchemy import select
+from sqlalchemy.dialects.sqlite import insert
+
+from jobs import vocab
 
 SQLITE = "sqlite"
-ALL_POINTS = 2**62  # get_metric_history_bulk's limit is on rows: no limit wanted here
 
 
 def sql_store(client) -> Any | None:
     """The MlflowClient's SQLAlchemy store if it is a SQLite file, else None."""
     try:
-        from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
-
         store = client._tracking_client.store
-    except (ImportError, AttributeError):  # another MLflow layout: use the client API
+    except AttributeError:  # another MLflow layout: use the client API
         return None
     if not isinstance(store, SqlAlchemyStore) or getattr(store, "db_type", None) != SQLITE:
         return None
@@ -46,8 +52,6 @@ def sql_store(client) -> Any | None:
 
 class SqlWriter:
     def __init__(self, store):
-        from mlflow.store.tracking.dbmodels import models
-
         self.store = store
         self.runs, self.tags = models.SqlRun.__table__, models.SqlTag.__table__
         self.params, self.metrics = models.SqlParam.__table__, models.SqlMetric.__table__
@@ -61,9 +65,6 @@ class SqlWriter:
 
     # --- a RUNNING run: what MlflowClient.create_run writes ------------------------------
     def create_run(self, experiment_id: str, tags: dict[str, str], run_name: str) -> str:
-        from mlflow.utils.mlflow_tags import MLFLOW_RUN_NAME, MLFLOW_USER
-        from mlflow.utils.uri import append_to_uri_path
-
         run_id = uuid.uuid4().hex
         rows = {**tags, MLFLOW_RUN_NAME: run_name}
         with self.store.ManagedSessionMaker(read_only=False) as session:
@@ -74,7 +75,7 @@ class SqlWriter:
                                                 self.store.ARTIFACTS_FOLDER_NAME),
                 source_type="UNKNOWN", source_name="", entry_point_name="", source_version="",
                 user_id=tags.get(MLFLOW_USER, "unknown"), status="RUNNING",
-                start_time=_now_ms(), end_time=None, deleted_time=None,
+                start_time=vocab.now_ms(), end_time=None, deleted_time=None,
                 lifecycle_stage="active"))
             session.execute(self.tags.insert(), [{"run_uuid": run_id, "key": k, "value": v}
                                                  for k, v in rows.items()])
@@ -82,9 +83,6 @@ class SqlWriter:
 
     def _active_experiment(self, session, experiment_id: str) -> str:
         """The experiment's artifact location; MLflow's error if it is gone or deleted."""
-        from mlflow.exceptions import MlflowException
-        from mlflow.protos.databricks_pb2 import INVALID_PARAMETER_VALUE, RESOURCE_DOES_NOT_EXIST
-
         exp = self.experiments
         row = session.execute(select(exp.c.lifecycle_stage, exp.c.artifact_location).where(
             exp.c.experiment_id == int(experiment_id))).first()
@@ -102,8 +100,6 @@ class SqlWriter:
                    status: str) -> None:
         """Params, metrics (history and latest), tags and ``status`` with the end time. All
         or nothing: a run is never left half-logged, and a retry after a failure redoes it."""
-        from mlflow.utils.validation import _validate_batch_log_data, _validate_param_keys_unique
-
         # each entry as log_batch checks it; its count limits (1,000 metrics a request) are
         # for request sizes, which one transaction does not have
         metrics, params, tags = _validate_batch_log_data(list(metrics), list(params), list(tags))
@@ -116,9 +112,6 @@ class SqlWriter:
 
     def _end(self, session, run_id: str, status: str) -> None:
         """First, so a missing or deleted run fails the transaction before anything else."""
-        from mlflow.exceptions import MlflowException
-        from mlflow.protos.databricks_pb2 import INVALID_PARAMETER_VALUE, RESOURCE_DOES_NOT_EXIST
-
         runs = self.runs
         row = session.execute(select(runs.c.lifecycle_stage).where(
             runs.c.run_uuid == run_id)).first()
@@ -128,14 +121,11 @@ class SqlWriter:
             raise MlflowException(f"The run {run_id} must be in the 'active' state. Current "
                                   f"state is {row.lifecycle_stage}.", INVALID_PARAMETER_VALUE)
         session.execute(runs.update().where(runs.c.run_uuid == run_id).values(
-            status=status, end_time=_now_ms()))
+            status=status, end_time=vocab.now_ms()))
 
     def _insert_params(self, session, run_id: str, params: Sequence) -> None:
         """New params; one logged before with the same value is fine, another value is not
         (MLflow's rule: params never change)."""
-        from mlflow.exceptions import MlflowException
-        from mlflow.protos.databricks_pb2 import INVALID_PARAMETER_VALUE
-
         if not params:
             return
         table = self.params
@@ -185,9 +175,6 @@ class SqlWriter:
                     is_nan=row["is_nan"]))
 
     def _upsert_tags(self, session, run_id: str, tags: Sequence) -> None:
-        from mlflow.utils.mlflow_tags import MLFLOW_RUN_NAME
-        from sqlalchemy.dialects.sqlite import insert
-
         if not tags:
             return
         values = {t.key: t.value for t in tags}  # the last of a repeated key wins, as in MLflow
@@ -206,10 +193,6 @@ def child_runs(store, experiment_id: str, parent_run_id: str, chunk: int = 500) 
     with its tags, params and latest metrics), in four queries instead of MLflow's ORM
     loading every tag, param and metric as an object (1.7 s of jobs.table1 over 1,000
     runs)."""
-    from mlflow.entities import Metric, Param, Run, RunData, RunInfo, RunTag
-    from mlflow.store.tracking.dbmodels import models
-    from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
-
     runs, tags = models.SqlRun.__table__, models.SqlTag.__table__
     params, latest = models.SqlParam.__table__, models.SqlLatestMetric.__table__
     with store.ManagedSessionMaker() as session:
@@ -242,14 +225,29 @@ def child_runs(store, experiment_id: str, parent_run_id: str, chunk: int = 500) 
     return out
 
 
-def curves(store, run_ids: Sequence[str], key: str, chunk: int = 500) -> dict[str, list]:
-    """run id -> metric ``key``'s history (Metric entities, in get_metric_history's order:
-    timestamp, step, value) of every run in ``run_ids`` that logged it: one query per
-    ``chunk`` runs."""
-    out: dict[str, list] = {}
-    for i in range(0, len(run_ids), chunk):
-        for item in store.get_metric_history_bulk(list(run_ids[i:i + chunk]), key, ALL_POINTS):
-            out.setdefault(item.run_id, []).append(item)  # a Metric that knows its run
+class Point(NamedTuple):
+    """One point of a metric's history, as get_metric_history's Metric has it."""
+    value: float
+    timestamp: int
+    step: int
+
+
+def curves(store, run_ids: Sequence[str], key: str, chunk: int = 500) -> dict[str, list[Point]]:
+    """run id -> metric ``key``'s history (points in get_metric_history's order: timestamp,
+    step, value; NaN where MLflow flagged it) of every run in ``run_ids`` that logged it:
+    one core query per ``chunk`` runs. MLflow's ``get_metric_history_bulk`` builds an ORM
+    object and an entity per point: 2.1 s for Table 1's 220 runs, this 0.3 s."""
+    metrics = models.SqlMetric.__table__
+    c = metrics.c
+    out: dict[str, list[Point]] = {}
+    with store.ManagedSessionMaker() as session:
+        for i in range(0, len(run_ids), chunk):
+            query = (select(c.run_uuid, c.value, c.is_nan, c.timestamp, c.step)
+                     .where(c.key == key, c.run_uuid.in_(list(run_ids[i:i + chunk])))
+                     .order_by(c.run_uuid, c.timestamp, c.step, c.value))
+            for run_id, value, is_nan, timestamp, step in session.execute(query):
+                out.setdefault(run_id, []).append(
+                    Point(math.nan if is_nan else value, timestamp, step))
     return out
 
 
@@ -257,6 +255,3 @@ def _newer(a: dict, b: dict) -> bool:
     """MLflow's order of metric points: by step, then timestamp, then value."""
     return (a["step"], a["timestamp"], a["value"]) > (b["step"], b["timestamp"], b["value"])
 
-
-def _now_ms() -> int:
-    return int(time.time() * 1000)

@@ -1,10 +1,10 @@
-"""``python -m jobs.sweep [options] [overrides...]``: Hydra grids on Ray actors, runs in MLflow.
+"""The run wing's driver: a validated Sweep run on Ray actors, every run recorded in MLflow.
 
-With no arguments it reproduces Table 1 of the paper on this machine (a private local Ray,
-MLflow in ``qlambda-runs/``). The order of events is the contract:
+``python -m jobs.sweep`` (jobs/sweep.py) composes the config, calls ``run_sweep`` and, as the
+sweep's last step, the report. The order of events is the contract:
 
-1. compose the config (Hydra's compose API: we parse the command line, so every mistake
-   is one line) and validate it into RunSpecs -- bad input stops here;
+1. (jobs/sweep.py, jobs.run.config) compose the config and validate it into RunSpecs -- bad
+   input stops here;
 2. probe the tracking store without writing; replay results a dead driver left in the spool;
    ask which run keys are FINISHED already, and plan: runs to start, runs to skip;
 3. (``--dry-run`` prints the plan and stops; with nothing to start no Ray is started)
@@ -13,7 +13,8 @@ MLflow in ``qlambda-runs/``). The order of events is the contract:
    exit 3); join or start Ray (a cluster that does not answer stops here; a local Ray that
    fails to start or dies is started once more), start the actors, create store and
    experiment while they warm up, and only once one is warm create the parent run;
-5. run, record, report (``jobs.table1`` if present), exit 0 / 1 (runs failed) / 130, 143.
+5. run, record, then ``then(Recorded)`` (the entry module's report), exit 0 / 1 (runs
+   failed) / 130, 143.
 """
 
 from __future__ import annotations
@@ -21,187 +22,47 @@ from __future__ import annotations
 import contextlib
 import sys
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, TextIO
 
-from jobs.errors import SetupError, SweepAborted, UserError, cli_errors, one_line
-
-if TYPE_CHECKING:  # the core is imported when a sweep is validated, not for --help
-    from jobs.run.grid import Plan, Sweep
-
-PROG = "python -m jobs.sweep"
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
-CONFIG_NAME = "sweep"
-HYDRA_VERSION_BASE = "1.3"
-
-USAGE = f"""\
-usage: {PROG} [--cfg job|hydra|all] [--dry-run] [--debug] [--config-dir DIR] [override ...]
-
-Runs a grid of qlambda runs on Ray and records every run in MLflow. Overrides use Hydra's
-syntax; the default reproduces Table 1 of the paper (experiment=table1).
-
-  experiment=smoke | table1 | lambda_beta     a preset (conf/experiment/)
-  seeds=[0,1,2] maze.size=50 maze.count=5      any grid value
-  systems.lambdas=[0.9,0.95] systems.betas=[0.2,0.3]
-  run.steps=100000                             run length
-  tracking.uri=http://host:5000                an MLflow tracking server (default: ./qlambda-runs)
-  cluster.address=auto | host:6379 | ray://host:10001   join a Ray cluster (default: local)
-  rerun=true                                   rerun points that already have a FINISHED run
-
-options:
-  --cfg job|hydra|all   print the resolved config and the run count, start nothing
-  --dry-run             print the runs it would start and skip, start nothing (= dry_run=true)
-  --debug               tracebacks instead of one-line errors (= debug=true, QLAMBDA_DEBUG=1)
-  --config-dir DIR      also search DIR for configs (e.g. DIR/experiment/mine.yaml)
-  -h, --help            this text
-"""
+import qlambda
+from jobs import provenance, vocab
+from jobs.errors import RunsFailed, SetupError, SweepAborted, one_line
+from jobs.run import spool as spool_mod
+from jobs.run.config import config_yaml
+from jobs.run.executor import Executor, Outcome, Progress, RayCluster, WorkerPool, Workers
+from jobs.run.grid import Plan, RunSpec, Sweep, plan
+from jobs.run.spool import Spool, driver_id
+from jobs.run.tracking import Tracker, TrackingError
+from jobs.run.worker import WorkerCore, actor_class, learners_of
 
 
-# --- the command line -----------------------------------------------------------------------
-@dataclass
-class Args:
-    overrides: list[str] = field(default_factory=list)
-    cfg: str | None = None
-    dry_run: bool = False
-    debug: bool = False
-    config_dir: str | None = None
-    help: bool = False
+@dataclass(frozen=True)
+class Recorded:
+    """A sweep whose runs are all recorded and whose parent run has ended: what a step
+    after the run (the report) needs to find it."""
 
-
-def parse_args(argv: list[str]) -> Args:
-    args, it = Args(), iter(argv)
-    for arg in it:
-        if arg in ("-h", "--help"):
-            args.help = True
-        elif arg in ("--cfg", "-c") or arg.startswith("--cfg="):
-            args.cfg = arg.split("=", 1)[1] if "=" in arg else next(it, None)
-            if args.cfg not in ("job", "hydra", "all"):
-                raise UserError(f"--cfg takes job, hydra or all, got {args.cfg!r}")
-        elif arg == "--dry-run":
-            args.dry_run = True
-        elif arg == "--debug":
-            args.debug = True
-        elif arg in ("--config-dir", "-cd") or arg.startswith("--config-dir="):
-            args.config_dir = arg.split("=", 1)[1] if "=" in arg else next(it, None)
-            if not args.config_dir:
-                raise UserError("--config-dir needs a directory")
-        elif arg.startswith("-"):
-            raise UserError(f"unknown option {arg!r} (see {PROG} --help)")
-        else:
-            args.overrides.append(arg)
-    return args
-
-
-# --- composing the config ---------------------------------------------------------------------
-def compose_config(overrides: list[str], config_dir: str | None = None,
-                   with_hydra: bool = False):
-    """Hydra's compose over conf/ (+ config_dir); every Hydra/YAML error becomes a UserError."""
-    from hydra import compose, initialize_config_dir
-
-    overrides = list(overrides)
-    if config_dir is not None:
-        path = Path(config_dir).expanduser().resolve()
-        if not path.is_dir():
-            raise UserError(f"--config-dir {config_dir}: not a directory")
-        overrides.append(f"hydra.searchpath=[file://{path}]")
-    try:
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base=HYDRA_VERSION_BASE,
-                                   job_name="sweep"):
-            return compose(CONFIG_NAME, overrides=overrides, return_hydra_config=with_hydra)
-    except Exception as exc:  # noqa: BLE001 - Hydra, OmegaConf and YAML raise many types
-        raise UserError(_composition_message(exc, overrides)) from exc
-
-
-def _composition_message(exc: BaseException, overrides: list[str]) -> str:
-    from hydra.errors import MissingConfigException
-
-    text = str(exc)
-    if isinstance(exc, MissingConfigException):
-        head = text.splitlines()[0]
-        listed = text.split("Available options", 1)[-1] if "Available options" in text else ""
-        options = [ln.strip() for ln in listed.splitlines()[1:]
-                   if ln.startswith("\t") and "provider=" not in ln]
-        missing = head.split("Could not find", 1)[-1].strip(" '")
-        group, _, name = missing.rpartition("/")
-        if group and options:
-            return f"{group}={name}: no such {group} config (available: {', '.join(options)})"
-        return one_line(head)
-    cause = exc.__cause__
-    if cause is not None and "not in struct" in str(cause):
-        key = getattr(cause, "full_key", None) or text.split("'")[1]
-        return f"unknown config key {key!r}" + _known_siblings(str(key))
-    from hydra.errors import OverrideParseException
-
-    if isinstance(exc, OverrideParseException):
-        bad = _unparsable(overrides)
-        if bad is not None:
-            return f"cannot parse override {bad!r}: {text.splitlines()[0]}"
-    if type(exc).__module__.startswith("yaml"):
-        return f"malformed YAML in a config file: {one_line(text)}"
-    return one_line(text if cause is None else f"{text} ({cause})")
-
-
-def _unparsable(overrides: list[str]) -> str | None:
-    """The first override Hydra's grammar rejects (its message does not say which)."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    parser = OverridesParser.create()
-    for override in overrides:
-        try:
-            parser.parse_override(override)
-        except Exception:  # noqa: BLE001 - any parse error marks the culprit
-            return override
-    return None
-
-
-def _known_siblings(key: str) -> str:
-    """' (maze has: blocked, count, ...)': the keys the user probably meant."""
-    try:
-        from omegaconf import OmegaConf
-
-        cfg = compose_config([])
-        parent = key.rpartition(".")[0]
-        node = OmegaConf.select(cfg, parent) if parent else cfg
-        return f" ({parent or 'the config'} has: {', '.join(sorted(node.keys()))})"
-    except Exception:  # noqa: BLE001 - a hint, never a second error
-        return ""
-
-
-def resolve(cfg) -> dict[str, Any]:
-    from omegaconf import OmegaConf
-
-    try:
-        return OmegaConf.to_container(cfg, resolve=True)
-    except Exception as exc:  # noqa: BLE001 - interpolation errors of many kinds
-        raise UserError(f"cannot resolve the config: {one_line(exc)}") from exc
-
-
-def load_sweep(overrides: list[str], config_dir: str | None = None) -> Sweep:
-    """Compose + validate: the Sweep for these overrides (what tests and notebooks call)."""
-    from jobs.run.grid import parse_sweep
-
-    return parse_sweep(resolve(compose_config(overrides, config_dir)))
-
-
-def config_yaml(config: dict[str, Any]) -> str:
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_yaml(OmegaConf.create(config))
+    sweep: Sweep
+    tracking_uri: str
+    experiment: str
+    parent_run_id: str
+    store_dir: Path
+    out: TextIO
 
 
 # --- the sweep ---------------------------------------------------------------------------------
 def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None = None,
-              out=None, result: dict[str, Any] | None = None) -> int:
+              out=None, result: dict[str, Any] | None = None,
+              then: Callable[[Recorded], None] | None = None) -> int:
     """Run a validated sweep; returns the exit code (raises RunsFailed if runs failed).
 
-    ``result``, if given, receives "parent_run_id" (as soon as the parent run exists),
-    "tracking_uri", "experiment" and, at the end, "outcome" (the executor's Outcome)."""
+    ``then``, if given, is called once the runs are recorded and the parent run has ended,
+    before the summary line (jobs/sweep.py passes the report). ``result``, if given,
+    receives "parent_run_id" (as soon as the parent run exists), "tracking_uri",
+    "experiment" and, at the end, "outcome" (the executor's Outcome)."""
     result = {} if result is None else result
-    from jobs import provenance, schema
-    from jobs.run.grid import plan
-    from jobs.run.tracking import Tracker
-
     out = out or sys.stdout
     started = time.perf_counter()
     tracker = Tracker(sweep.tracking, cwd)
@@ -212,10 +73,6 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
     if sweep.dry_run:
         print_plan(sweep, the_plan, tracker.uri, out)
         return 0
-    # here, not at the top: --help and bad input answer without importing Ray (0.5 s)
-    from jobs.run.executor import RayCluster, Workers
-    from jobs.run.worker import learners_of
-
     learners, compile_s = learners_of(the_plan.todo), 0.0
     if the_plan.todo and sweep.cluster.is_local:
         # once, here, before the actors start: they load what this wrote to the kernel cache
@@ -237,7 +94,7 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
         parent_id = tracker.start_parent(
             name=f"{sweep.preset} {sweep.sweep_id[:8]}", tags=parent_tags(sweep, prov),
             params=parent_params(sweep, the_plan, tracker, pool),
-            artifacts={"config.yaml": config_yaml(sweep.config), "provenance.json": prov})
+            artifacts={vocab.A_CONFIG: config_yaml(sweep.config), vocab.A_PROVENANCE: prov})
         result.update(parent_run_id=parent_id, tracking_uri=tracker.uri,
                       experiment=tracker.experiment_name)
         try:
@@ -252,17 +109,17 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
                 for spec, run_id in the_plan.skip} | outcome.runs
         status = ("KILLED" if outcome.signal else "FAILED" if outcome.failed else "FINISHED")
         tracker.close_orphans(parent_id)
-        tracker.log_artifact(parent_id, schema.A_RUNS, _runs_listing(sweep, runs))
+        tracker.log_artifact(parent_id, vocab.A_RUNS, _runs_listing(sweep, runs))
         tracker.end_parent(parent_id, status, parent_metrics(
             the_plan, outcome, started, cluster, tracker, workers and workers.pool, compile_s))
     result["outcome"] = outcome
-    _report(sweep, tracker, parent_id, out)
+    if then is not None:
+        then(Recorded(sweep, tracker.uri, tracker.experiment_name, parent_id,
+                      tracker.store_dir, out))
     _summary(sweep, the_plan, outcome, tracker, parent_id, started, out)
     if outcome.signal:
         return 128 + outcome.signal
     if outcome.failed:
-        from jobs.errors import RunsFailed
-
         raise RunsFailed(outcome.failed)
     return 0
 
@@ -272,8 +129,6 @@ def compile_kernels(learners, stream=None) -> float:
     when it compiles or waits for another process's compile ("compiling kernels (once per
     code version): q, pw, fast ... 13 s"; nothing when they load from the cache). A kernel
     numba cannot compile is a SetupError: one line naming numba and the kernel, exit 3."""
-    import qlambda  # the core (numba: 0.7 s) is imported when a sweep runs, not for --help
-
     stream = stream or sys.stderr
     said: list[str] = []
 
@@ -296,9 +151,6 @@ def compile_kernels(learners, stream=None) -> float:
 
 def _start_pool(sweep: Sweep, cluster, worker_cls: type | None, learners):
     """The actors, started (not yet warm: see WorkerPool.wait_first_ready)."""
-    from jobs.run.executor import WorkerPool
-    from jobs.run.worker import WorkerCore, actor_class
-
     options = dict(ship_code=sweep.cluster.ship_code, spread=not sweep.cluster.is_local)
     worker = worker_cls or WorkerCore
     return WorkerPool.acquire((worker, tuple(options.items())),
@@ -308,25 +160,13 @@ def _start_pool(sweep: Sweep, cluster, worker_cls: type | None, learners):
 
 def _execute(sweep, the_plan, tracker, parent_id, workers, prov):
     """Run the plan's runs on the pool (nothing to run: an empty outcome)."""
-    from jobs.run.executor import Executor, Outcome, Progress
-    from jobs.run.spool import Spool, driver_id
-    from jobs.run.tracking import TAG_PACKAGES
-    from jobs.schema import (
-        TAG_CODE_VERSION,
-        TAG_GIT_COMMIT,
-        TAG_PRESET,
-        TAG_RESULTS_VERSION,
-        TAG_SWEEP_ID,
-    )
-
     if not the_plan.todo:
         return Outcome()
-    import qlambda
-    from jobs import provenance
-    child_tags = {TAG_PRESET: sweep.preset, TAG_SWEEP_ID: sweep.sweep_id,
-                  TAG_CODE_VERSION: prov["code_version"],
-                  TAG_RESULTS_VERSION: str(qlambda.RESULTS_VERSION),
-                  TAG_GIT_COMMIT: prov["git_commit"], TAG_PACKAGES: provenance.packages_line()}
+    child_tags = {vocab.TAG_PRESET: sweep.preset, vocab.TAG_SWEEP_ID: sweep.sweep_id,
+                  vocab.TAG_CODE_VERSION: prov["code_version"],
+                  vocab.TAG_RESULTS_VERSION: str(qlambda.RESULTS_VERSION),
+                  vocab.TAG_GIT_COMMIT: prov["git_commit"],
+                  vocab.TAG_PACKAGES: provenance.packages_line()}
     spool = Spool(tracker.store_dir / "spool", parent_id,
                   {"tracking_uri": tracker.uri, "experiment": tracker.experiment_name,
                    "parent_run_id": parent_id, "driver": driver_id(), "child_tags": child_tags})
@@ -339,8 +179,6 @@ def _execute(sweep, the_plan, tracker, parent_id, workers, prov):
     try:
         return executor.run(list(the_plan.todo))
     except Exception as exc:
-        from jobs.run.tracking import TrackingError
-
         if isinstance(exc, TrackingError):
             kept = f"; unrecorded results are kept in {spool.path} and the next sweep " \
                    "records them" if spool.path.exists() else ""
@@ -350,12 +188,11 @@ def _execute(sweep, the_plan, tracker, parent_id, workers, prov):
 
 def _end_failed_parent(tracker, parent_id: str, exc: BaseException) -> None:
     """A sweep that broke still leaves a complete record: parent FAILED, with the reason."""
-    from jobs.run.tracking import TAG_ERROR
 
     tracker.retry_timeout_s = min(tracker.retry_timeout_s, 5.0)
     status = "KILLED" if isinstance(exc, KeyboardInterrupt) else "FAILED"
     try:
-        tracker.end_parent(parent_id, status, {}, {TAG_ERROR: one_line(
+        tracker.end_parent(parent_id, status, {}, {vocab.TAG_ERROR: one_line(
             f"{type(exc).__name__}: {exc}")})
     except Exception:  # noqa: BLE001 - the store may be what broke
         pass
@@ -364,9 +201,6 @@ def _end_failed_parent(tracker, parent_id: str, exc: BaseException) -> None:
 def _recover(tracker, out) -> None:
     """Before planning: record results a dead driver left in the spool, and mark sweeps it
     left RUNNING as KILLED (their unfinished points are simply redone)."""
-    from jobs.run import spool as spool_mod
-    from jobs.run.grid import RunSpec
-
     finished = None
     for pending in spool_mod.pending(tracker.store_dir / "spool", tracker.uri,
                                      tracker.experiment_name):
@@ -397,21 +231,16 @@ def _recover(tracker, out) -> None:
 
 # --- what is recorded on the parent run --------------------------------------------------
 def parent_tags(sweep: Sweep, prov: dict[str, Any]) -> dict[str, str]:
-    import qlambda
-    from jobs import schema
-
-    return {schema.TAG_PRESET: sweep.preset, schema.TAG_SWEEP_ID: sweep.sweep_id,
-            schema.TAG_CODE_VERSION: prov["code_version"],
-            schema.TAG_RESULTS_VERSION: str(qlambda.RESULTS_VERSION),
-            schema.TAG_GIT_COMMIT: prov["git_commit"], "qlambda.host": prov["host"]["host"]}
+    return {vocab.TAG_PRESET: sweep.preset, vocab.TAG_SWEEP_ID: sweep.sweep_id,
+            vocab.TAG_CODE_VERSION: prov["code_version"],
+            vocab.TAG_RESULTS_VERSION: str(qlambda.RESULTS_VERSION),
+            vocab.TAG_GIT_COMMIT: prov["git_commit"], vocab.TAG_HOST: prov["host"]["host"]}
 
 
 def parent_params(sweep: Sweep, the_plan: Plan, tracker, pool) -> dict[str, Any]:
-    from jobs import provenance, schema
-
     specs = sweep.specs
     params = {
-        "preset": sweep.preset, schema.P_RUNS: len(specs), "runs_to_start": len(the_plan.todo),
+        "preset": sweep.preset, vocab.P_RUNS: len(specs), "runs_to_start": len(the_plan.todo),
         "runs_skipped": len(the_plan.skip), "rerun": sweep.rerun,
         "mazes": len({(s.maze_seed, s.maze_index, s.maze_size) for s in specs}),
         "systems": len({(s.algorithm, s.lam, s.beta) for s in specs}),
@@ -462,22 +291,6 @@ def print_plan(sweep: Sweep, the_plan: Plan, uri: str, out) -> None:
           f"{len(the_plan.skip)} to skip (FINISHED in {uri}); nothing was started", file=out)
 
 
-def _report(sweep: Sweep, tracker, parent_id: str, out) -> None:
-    if not sweep.report:
-        return
-    try:
-        from jobs.report import table1
-    except ModuleNotFoundError as exc:
-        if exc.name in ("jobs.report", "jobs.report.table1"):
-            return  # the aggregator is optional: a sweep without it is complete
-        raise
-    try:  # the report's files go under the store dir: the cwd stays clean
-        table1.report_for_sweep(tracker.uri, tracker.experiment_name, parent_id,
-                                out_dir=tracker.store_dir / "reports" / parent_id, echo=out)
-    except Exception as exc:  # noqa: BLE001 - the runs are recorded; the report is extra
-        print(f"{PROG}: warning: the Table 1 report failed: {one_line(exc)}", file=sys.stderr)
-
-
 def _summary(sweep, the_plan, outcome, tracker, parent_id, started, out) -> None:
     wall = time.perf_counter() - started
     parts = [f"{outcome.finished} finished", f"{len(the_plan.skip)} skipped"]
@@ -494,63 +307,4 @@ def _summary(sweep, the_plan, outcome, tracker, parent_id, started, out) -> None
     if tracker.is_local_sqlite:
         print(f"browse: mlflow ui --backend-store-uri {tracker.uri}", file=out)
 
-
-# --- main ----------------------------------------------------------------------------------
-def _main(argv: list[str]) -> int:
-    args = parse_args(argv)
-    if args.help:
-        print(USAGE, end="")
-        return 0
-    cfg = compose_config(args.overrides, args.config_dir, with_hydra=args.cfg in ("hydra", "all"))
-    if args.cfg:
-        return _print_cfg(cfg, args.cfg)
-    config = resolve(cfg)
-    if args.dry_run:
-        config["dry_run"] = True
-    if args.debug:
-        config["debug"] = True
-    from jobs.run.grid import parse_sweep
-
-    return run_sweep(parse_sweep(config))
-
-
-def _print_cfg(cfg, which: str) -> int:
-    from omegaconf import OmegaConf, open_dict
-
-    # Hydra's own node holds runtime-only values (???): shown as written, like Hydra does
-    hydra_yaml = OmegaConf.to_yaml(OmegaConf.create({"hydra": cfg.hydra})) if "hydra" in cfg else ""
-    if which == "hydra":
-        print(hydra_yaml, end="")
-        return 0
-    job = OmegaConf.create(cfg)
-    with open_dict(job):
-        job.pop("hydra", None)
-    config = resolve(job)
-    print(OmegaConf.to_yaml(OmegaConf.create(config)), end="")
-    if which == "all":
-        print(hydra_yaml, end="")
-    from jobs.run.grid import parse_sweep
-
-    sweep = parse_sweep(config)
-    print(f"# {len(sweep.specs)} runs: {_grid_shape(sweep)}; sweep id {sweep.sweep_id}")
-    return 0
-
-
-def _grid_shape(sweep: Sweep) -> str:
-    specs = sweep.specs
-    mazes = len({(s.maze_seed, s.maze_index) for s in specs})
-    systems = {(s.algorithm, s.lam, s.beta) for s in specs}
-    names = sorted({s.system for s in specs}, key=lambda n: (n != "Q-learning", n))
-    seeds = len({s.seed for s in specs})
-    listed = f" ({', '.join(names)})" if len(names) == len(systems) else ""
-    return f"{mazes} maze(s) x {len(systems)} system(s){listed} x {seeds} seed(s)"
-
-
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    return cli_errors(_main, argv, PROG)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
 

@@ -15,35 +15,27 @@ from __future__ import annotations
 import getpass
 import logging
 import os
+import sqlite3
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 
-from jobs import schema
+# MLflow (with SQLAlchemy and jobs.run.sqlstore, which import it) is imported where the store is
+# first opened, not here: `import mlflow` costs 1.6 s (python -X importtime), which a sweep on a
+# fresh store overlaps with its actors' start (jobs.run.sweep.run_sweep: ensure_experiment),
+# and which a sweep stopped by bad input or a dry run on a new store never pays.
+from jobs import vocab
 from jobs.errors import UserError
 from jobs.run.grid import RunSpec, TrackingOptions
 from jobs.run.spool import GONE, driver_id, driver_state
 
 T = TypeVar("T")
 BATCH = 1000  # MLflow's limit of metrics per log_batch call
-TAG_ERROR = "qlambda.error"  # one line: why a child run FAILED (traceback in error.txt)
-TAG_ATTEMPTS = "qlambda.attempts"  # how many times a child run was started
-TAG_WORKER = "qlambda.worker"  # host:pid of the actor that produced the result
-TAG_PACKAGES = "qlambda.packages"  # "numpy=... numba=... ray=..." on every child run
-TAG_DRIVER = "qlambda.driver"  # host:pid of the sweep's driver (finds stale RUNNING sweeps)
-TAG_HEARTBEAT = "qlambda.heartbeat"  # parent: epoch seconds of its driver's last sign of life
 # MLflow 3's UI opens an untagged experiment in its GenAI view ("Send your first trace"),
 # its runs behind a toggle; this kind opens it on the runs table.
-EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
-EXPERIMENT_KIND = "custom_model_development"
-HEARTBEAT_S = 30.0  # how often a driver renews its heartbeat (one tag write)
-LEASE_S = 180.0  # a claim whose driver gave no sign of life for this long is abandoned
-FINISHED, FAILED, KILLED, RUNNING = "FINISHED", "FAILED", "KILLED", "RUNNING"
 
 
 class TrackingError(RuntimeError):
@@ -98,8 +90,6 @@ def _enable_wal(path: Path) -> None:
     jobs.table1 no longer block the sweep's writes, and commits are cheaper."""
     if os.environ.get("QLAMBDA_SQLITE_SYNC", "").lower() == "full":
         return
-    import sqlite3
-
     con = sqlite3.connect(path, timeout=30)
     try:
         con.execute("PRAGMA journal_mode=WAL")
@@ -124,7 +114,7 @@ def _create_sqlite_store(path: Path) -> None:
     _remove_sqlite(fresh)  # left by a creation that died
     try:
         _enable_wal(fresh)
-        store = sql_store(MlflowClient(tracking_uri=f"sqlite:///{fresh}"))  # the migrations
+        store = sql_store(MlflowClient(tracking_uri=vocab.sqlite_uri(fresh)))  # the migrations
         if store is not None:
             store.engine.dispose()  # closing the last connection folds the WAL into the file
         try:
@@ -143,11 +133,7 @@ def _remove_sqlite(path: Path) -> None:
 def resolve_uri(opts: TrackingOptions, cwd: str | os.PathLike | None = None) -> tuple[str, Path]:
     """(tracking URI, absolute store dir); the default is a SQLite file in the store dir."""
     store = (Path(cwd or os.getcwd()) / opts.store_dir).resolve()
-    return (opts.uri or f"sqlite:///{store / 'mlflow.db'}"), store
-
-
-def _sqlite_path(uri: str) -> Path | None:
-    return Path(uri[len("sqlite:///"):]) if uri.startswith("sqlite:///") else None
+    return (opts.uri or vocab.local_store_uri(store)), store
 
 
 class Tracker:
@@ -187,7 +173,7 @@ class Tracker:
 
     @property
     def is_local_sqlite(self) -> bool:
-        return _sqlite_path(self.uri) is not None
+        return vocab.sqlite_path(self.uri) is not None
 
     @property
     def artifact_location(self) -> str | None:
@@ -195,14 +181,14 @@ class Tracker:
         return (self.store_dir / "artifacts").as_uri() if self.opts.uri is None else None
 
     def store_exists(self) -> bool:
-        path = _sqlite_path(self.uri)
+        path = vocab.sqlite_path(self.uri)
         return path is None or path.exists()
 
     def probe(self) -> None:
         """Fail fast (UserError) if the store cannot be used; writes nothing."""
-        if self.uri.startswith(("http://", "https://")):
+        if vocab.is_http(self.uri):
             self._probe_http()
-        path = _sqlite_path(self.uri)
+        path = vocab.sqlite_path(self.uri)
         if path is not None and not path.exists():
             self._probe_creatable(path.parent)
             return
@@ -217,17 +203,14 @@ class Tracker:
     def _probe_http(self) -> None:
         url = self.uri.rstrip("/") + "/health"
         try:
-            with urllib.request.urlopen(url, timeout=self.opts.timeout_s) as reply:
-                ok = reply.status == 200
-        except urllib.error.HTTPError as exc:
-            raise UserError(f"tracking.uri={self.uri}: {url} answered HTTP {exc.code} "
-                            "(is this an MLflow tracking server?)") from exc
-        except (urllib.error.URLError, OSError) as exc:
+            status = vocab.probe_health(self.uri, self.opts.timeout_s)
+        except OSError as exc:
             reason = getattr(exc, "reason", exc)
             raise UserError(f"tracking.uri={self.uri}: cannot reach the tracking server "
                             f"({reason})") from exc
-        if not ok:
-            raise UserError(f"tracking.uri={self.uri}: {url} did not answer OK")
+        if status != 200:
+            raise UserError(f"tracking.uri={self.uri}: {url} answered HTTP {status} "
+                            "(is this an MLflow tracking server?)")
 
     def _probe_creatable(self, directory: Path) -> None:
         existing = directory
@@ -245,20 +228,20 @@ class Tracker:
                             "restore it (mlflow experiments restore) or set tracking.experiment")
         if exp is not None:
             self.experiment_id = exp.experiment_id
-            if create and exp.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:
+            if create and exp.tags.get(vocab.TAG_EXPERIMENT_KIND) != vocab.EXPERIMENT_KIND:
                 self._write("tag experiment", self.client.set_experiment_tag,
-                            self.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
+                            self.experiment_id, vocab.TAG_EXPERIMENT_KIND, vocab.EXPERIMENT_KIND)
         elif create:
             self.experiment_id = self._write(
                 "create experiment", self.client.create_experiment, self.experiment_name,
                 artifact_location=self.artifact_location,
-                tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND})
+                tags={vocab.TAG_EXPERIMENT_KIND: vocab.EXPERIMENT_KIND})
         return self.experiment_id
 
     def ensure_experiment(self) -> str:
         """Create store and experiment (only the driver does: several processes creating a
         fresh SQLite store at once race in its migrations; actors never touch MLflow)."""
-        path = _sqlite_path(self.uri)
+        path = vocab.sqlite_path(self.uri)
         if path is not None:
             self.store_dir.mkdir(parents=True, exist_ok=True)
             if not path.exists():
@@ -313,8 +296,8 @@ class Tracker:
     # --- the parent run (one per sweep invocation) ----------------------------------------
     def start_parent(self, *, name: str, tags: dict[str, str], params: dict[str, Any],
                      artifacts: dict[str, Any]) -> str:
-        tags = {**_source_tags(), **tags, TAG_DRIVER: driver_id(),
-                TAG_HEARTBEAT: f"{time.time():.0f}", schema.TAG_ROLE: schema.ROLE_SWEEP}
+        tags = {**_source_tags(), **tags, vocab.TAG_DRIVER: driver_id(),
+                vocab.TAG_HEARTBEAT: f"{time.time():.0f}", vocab.TAG_ROLE: vocab.ROLE_SWEEP}
         run = self._write("create parent run", self.client.create_run, self.experiment_id,
                           tags=tags, run_name=name)
         run_id = run.info.run_id
@@ -334,7 +317,8 @@ class Tracker:
 
     def heartbeat(self, run_id: str) -> None:
         """Renew this driver's lease on the points it holds (see ``holder``)."""
-        self._write("heartbeat", self.client.set_tag, run_id, TAG_HEARTBEAT, f"{time.time():.0f}")
+        self._write("heartbeat", self.client.set_tag, run_id, vocab.TAG_HEARTBEAT,
+                    f"{time.time():.0f}")
 
     def log_artifact(self, run_id: str, path: str, content: Any) -> None:
         if isinstance(content, str):
@@ -344,7 +328,7 @@ class Tracker:
 
     def end_parent(self, run_id: str, status: str, metrics: dict[str, float],
                    tags: dict[str, str] | None = None) -> None:
-        now = _now_ms()
+        now = vocab.now_ms()
         self._batch(run_id, metrics=[_metric(k, v, now, 0) for k, v in metrics.items()],
                     tags=_tags(tags or {}))
         self._terminate(run_id, status)
@@ -352,9 +336,9 @@ class Tracker:
     # --- child runs (one per grid point) ---------------------------------------------------
     def start_child(self, spec: RunSpec, parent_id: str, tags: dict[str, str]) -> str:
         """A RUNNING child run (params come with its result: one call less per run)."""
-        tags = {**_source_tags(), **tags, schema.TAG_PARENT: parent_id,
-                schema.TAG_ROLE: schema.ROLE_POINT, schema.TAG_RUN_KEY: spec.key,
-                schema.TAG_SYSTEM: spec.system}
+        tags = {**_source_tags(), **tags, vocab.TAG_PARENT: parent_id,
+                vocab.TAG_ROLE: vocab.ROLE_POINT, vocab.TAG_RUN_KEY: spec.key,
+                vocab.TAG_SYSTEM: spec.system}
         if self.sql is not None:
             return self._write("create child run", self.sql.create_run, self.experiment_id,
                                tags, spec.label())
@@ -364,37 +348,37 @@ class Tracker:
 
     # --- the lease: one driver per grid point --------------------------------------------
     def holder(self, spec: RunSpec, run_id: str, parent_id: str, since_ms: int = 0):
-        """Our child run ``run_id`` claims ``spec``'s point: the other run that holds it
+        """Our child run ``run_id`` leases ``spec``'s point: the other run that holds it
         instead, or None if the point is ours. Two drivers running the same grid both create
-        their claim, then both look: the point belongs to a FINISHED run if there is one,
-        else to the oldest live claim (start time, then run id), so both reach the same
-        verdict without any lock. A claim is live while its sweep is RUNNING and its driver
+        their lease, then both look: the point belongs to a FINISHED run if there is one,
+        else to the oldest live lease (start time, then run id), so both reach the same
+        verdict without any lock. A lease is live while its sweep is RUNNING and its driver
         shows signs of life (its process on this host, its heartbeat elsewhere). FINISHED runs
         started before ``since_ms`` do not count (rerun=true redoes them on purpose)."""
-        runs = self._retry("look up claims", lambda: self.client.search_runs(
-            [self.experiment_id], f"tags.`{schema.TAG_RUN_KEY}` = '{spec.key}'",
+        runs = self._retry("look up leases", lambda: self.client.search_runs(
+            [self.experiment_id], f"tags.`{vocab.TAG_RUN_KEY}` = '{spec.key}'",
             max_results=100))
         mine = next((r for r in runs if r.info.run_id == run_id), None)
         ours = (mine.info.start_time or 0, run_id) if mine else (float("inf"), run_id)
         rivals = [r for r in runs if r.info.run_id != run_id
-                  and r.data.tags.get(schema.TAG_PARENT) != parent_id
-                  and r.data.tags.get(schema.TAG_ROLE) == schema.ROLE_POINT]
-        done = [r for r in rivals if r.info.status == FINISHED
+                  and r.data.tags.get(vocab.TAG_PARENT) != parent_id
+                  and r.data.tags.get(vocab.TAG_ROLE) == vocab.ROLE_POINT]
+        done = [r for r in rivals if r.info.status == vocab.FINISHED
                 and (r.info.start_time or 0) >= since_ms]
         if done:
             return min(done, key=lambda r: r.info.start_time or 0)
-        older = sorted((r for r in rivals if r.info.status == RUNNING
+        older = sorted((r for r in rivals if r.info.status == vocab.RUNNING
                         and ((r.info.start_time or 0), r.info.run_id) < ours),
                        key=lambda r: ((r.info.start_time or 0), r.info.run_id))
-        return next((r for r in older if self.claim_live(r)), None)
+        return next((r for r in older if self.lease_live(r)), None)
 
     def rivals(self, parent_id: str) -> bool:
         """Is another sweep at work on this experiment (RUNNING with a live driver), or did
-        one end since this sweep planned? Only then are claims checked (``holder``): one
+        one end since this sweep planned? Only then are leases checked (``holder``): one
         query per poll instead of one per run."""
-        sweep = f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}'"
+        sweep = f"tags.`{vocab.TAG_ROLE}` = '{vocab.ROLE_SWEEP}'"
         running = self._retry("look up sweeps", lambda: self.client.search_runs(
-            [self.experiment_id], f"{sweep} and attributes.status = '{RUNNING}'",
+            [self.experiment_id], f"{sweep} and attributes.status = '{vocab.RUNNING}'",
             max_results=100))
         if any(r.info.run_id != parent_id and self.sweep_live(r) for r in running):
             return True
@@ -403,12 +387,12 @@ class Tracker:
             max_results=1))
         return bool(ended)
 
-    def claim_live(self, run, parents: dict[str, bool] | None = None) -> bool:
+    def lease_live(self, run, parents: dict[str, bool] | None = None) -> bool:
         """Is the RUNNING child run ``run`` held by a driver that is still at work?
         ``parents``: the answers of one poll by parent run id, asked once each (filled in)."""
-        if run.info.status != RUNNING:
+        if run.info.status != vocab.RUNNING:
             return False
-        parent_id = run.data.tags.get(schema.TAG_PARENT, "")
+        parent_id = run.data.tags.get(vocab.TAG_PARENT, "")
         if parents is not None and parent_id in parents:
             return parents[parent_id]
         try:
@@ -423,13 +407,13 @@ class Tracker:
 
     def sweep_live(self, parent) -> bool:
         """Is the sweep of parent run ``parent`` RUNNING, its driver showing signs of life?"""
-        if parent.info.status != RUNNING:
+        if parent.info.status != vocab.RUNNING:
             return False
-        if driver_state(parent.data.tags.get(TAG_DRIVER, "")) == GONE:
+        if driver_state(parent.data.tags.get(vocab.TAG_DRIVER, "")) == GONE:
             return False
-        beat = parent.data.tags.get(TAG_HEARTBEAT) or (parent.info.start_time or 0) / 1000
+        beat = parent.data.tags.get(vocab.TAG_HEARTBEAT) or (parent.info.start_time or 0) / 1000
         try:
-            return time.time() - float(beat) < LEASE_S
+            return time.time() - float(beat) < vocab.LEASE_S
         except ValueError:
             return False
 
@@ -441,45 +425,45 @@ class Tracker:
             return None
 
     def withdraw(self, run_id: str) -> None:
-        """Give up a claim another driver holds: the run is deleted (never counted)."""
-        self._write("withdraw claim", self.client.delete_run, run_id)
+        """Give up a lease another driver holds: the run is deleted (never counted)."""
+        self._write("withdraw lease", self.client.delete_run, run_id)
 
     def close_orphans(self, parent_id: str) -> int:
         """Child runs of this sweep still RUNNING at its end (a create that a flaky server
         applied although the call failed, and we retried): KILLED, so none claims to run."""
-        orphans = self.search(f"tags.`{schema.TAG_PARENT}` = '{parent_id}' "
-                              f"and attributes.status = '{RUNNING}'")
+        orphans = self.search(f"tags.`{vocab.TAG_PARENT}` = '{parent_id}' "
+                              f"and attributes.status = '{vocab.RUNNING}'")
         for run in orphans:
-            self._terminate(run.info.run_id, KILLED)
+            self._terminate(run.info.run_id, vocab.KILLED)
         return len(orphans)
 
     def finish_child(self, run_id: str, spec: RunSpec, payload: dict[str, Any],
                      attempts: int) -> None:
         """Log a run's result in one batch (params, scalars, curves) and mark it FINISHED."""
         result = payload["result"]
-        now = _now_ms()
-        metrics = [_metric(schema.M_FINAL, result["final_performance"], now, 0),
-                   _metric(schema.M_TOTAL, result["total_performance"], now, 0),
-                   _metric(schema.M_CPU, result["cpu_time_s"], now, 0),
-                   _metric(schema.M_UPDATES_PER_STEP, result["updates_per_step"], now, 0),
-                   _metric(schema.M_GOALS, result["goals"], now, 0),
-                   _metric(schema.M_OPTIMUM, payload["optimum"], now, 0)]
+        now = vocab.now_ms()
+        metrics = [_metric(vocab.M_FINAL, result["final_performance"], now, 0),
+                   _metric(vocab.M_TOTAL, result["total_performance"], now, 0),
+                   _metric(vocab.M_CPU, result["cpu_time_s"], now, 0),
+                   _metric(vocab.M_UPDATES_PER_STEP, result["updates_per_step"], now, 0),
+                   _metric(vocab.M_GOALS, result["goals"], now, 0),
+                   _metric(vocab.M_OPTIMUM, payload["optimum"], now, 0)]
         metrics += curve_metrics(result, self.opts.curve_every, spec.monitor_every, now)
         worker = payload.get("worker") or {}
-        tags = {TAG_WORKER: f"{worker.get('host')}:{worker.get('pid')}",
-                TAG_ATTEMPTS: str(attempts)}
-        self._end_child(run_id, FINISHED, metrics=metrics,
+        tags = {vocab.TAG_WORKER: f"{worker.get('host')}:{worker.get('pid')}",
+                vocab.TAG_ATTEMPTS: str(attempts)}
+        self._end_child(run_id, vocab.FINISHED, metrics=metrics,
                         params=_params(point_params(spec, payload)), tags=_tags(tags))
 
     def fail_child(self, run_id: str, spec: RunSpec, error: str, details: str,
                    attempts: int) -> None:
-        tags = {TAG_ERROR: error[:5000], TAG_ATTEMPTS: str(attempts)}
+        tags = {vocab.TAG_ERROR: error[:5000], vocab.TAG_ATTEMPTS: str(attempts)}
         if details:  # before the end: a run that ended carries everything it will carry
-            self.log_artifact(run_id, "error.txt", details)
-        self._end_child(run_id, FAILED, params=_params(point_params(spec)), tags=_tags(tags))
+            self.log_artifact(run_id, vocab.A_ERROR, details)
+        self._end_child(run_id, vocab.FAILED, params=_params(point_params(spec)), tags=_tags(tags))
 
     def kill_child(self, run_id: str, spec: RunSpec) -> None:
-        self._end_child(run_id, KILLED, params=_params(point_params(spec)))
+        self._end_child(run_id, vocab.KILLED, params=_params(point_params(spec)))
 
     # --- reading back ----------------------------------------------------------------------
     def search(self, filter_string: str = "", max_results: int = 5000) -> list:
@@ -498,12 +482,12 @@ class Tracker:
 
     def finished_runs(self) -> dict[str, str]:
         """run key -> run id of every FINISHED child run (the resume query)."""
-        self.planned_ms = _now_ms()  # sweeps that end after this may have done our points
+        self.planned_ms = vocab.now_ms()  # sweeps that end after this may have done our points
         found: dict[str, str] = {}
-        flt = (f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_POINT}' "
-               f"and attributes.status = '{FINISHED}'")
+        flt = (f"tags.`{vocab.TAG_ROLE}` = '{vocab.ROLE_POINT}' "
+               f"and attributes.status = '{vocab.FINISHED}'")
         for run in sorted(self.search(flt), key=lambda r: r.info.start_time or 0):
-            key = run.data.tags.get(schema.TAG_RUN_KEY)
+            key = run.data.tags.get(vocab.TAG_RUN_KEY)
             if key:
                 found.setdefault(key, run.info.run_id)
         return found
@@ -513,17 +497,17 @@ class Tracker:
         children KILLED, so the store says what happened (their points are redone anyway,
         since only FINISHED runs are skipped). Returns the number of runs marked."""
         marked = 0
-        for parent in self.search(f"tags.`{schema.TAG_ROLE}` = '{schema.ROLE_SWEEP}' "
-                                  f"and attributes.status = '{RUNNING}'"):
-            if driver_state(parent.data.tags.get(TAG_DRIVER, "")) != GONE:
+        for parent in self.search(f"tags.`{vocab.TAG_ROLE}` = '{vocab.ROLE_SWEEP}' "
+                                  f"and attributes.status = '{vocab.RUNNING}'"):
+            if driver_state(parent.data.tags.get(vocab.TAG_DRIVER, "")) != GONE:
                 continue  # alive, or another host's: not ours to judge
-            for child in self.search(f"tags.`{schema.TAG_PARENT}` = '{parent.info.run_id}' "
-                                     f"and attributes.status = '{RUNNING}'"):
-                self._terminate(child.info.run_id, KILLED)
+            for child in self.search(f"tags.`{vocab.TAG_PARENT}` = '{parent.info.run_id}' "
+                                     f"and attributes.status = '{vocab.RUNNING}'"):
+                self._terminate(child.info.run_id, vocab.KILLED)
                 marked += 1
-            self._batch(parent.info.run_id, tags=_tags({TAG_ERROR: "driver died (marked KILLED "
-                                                          "by a later sweep)"}))
-            self._terminate(parent.info.run_id, KILLED)
+            self._batch(parent.info.run_id, tags=_tags(
+                {vocab.TAG_ERROR: "driver died (marked KILLED by a later sweep)"}))
+            self._terminate(parent.info.run_id, vocab.KILLED)
             marked += 1
         return marked
 
@@ -555,8 +539,8 @@ def curve_metrics(result: dict[str, Any], curve_every: int | None, monitor_every
     steps = np.asarray(result["block_ends"], dtype=np.int64)
     idx = curve_indices(len(reward), curve_every, monitor_every)
     out = []
-    for name, values in ((schema.C_REWARD, reward), (schema.C_CUMULATIVE, cumulative),
-                         (schema.C_CPU, cpu)):
+    for name, values in ((vocab.C_REWARD, reward), (vocab.C_CUMULATIVE, cumulative),
+                         (vocab.C_CPU, cpu)):
         out += [_metric(name, values[i], timestamp, int(steps[i])) for i in idx]
     return out
 
@@ -600,7 +584,4 @@ def _transient(exc: BaseException) -> bool:
     code = getattr(exc, "error_code", None)
     return code not in permanent
 
-
-def _now_ms() -> int:
-    return int(time.time() * 1000)
 

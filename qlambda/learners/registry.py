@@ -4,7 +4,9 @@ An entry holds the learner's name and display name, its kernel module (``new_sta
 ``prepare``, ``update``, ``settle``), its options with their defaults and checks, and its
 place and colour in tables and figures. ``make_learner``, the compiled loops
 (qlambda/loop.py), the sweep's grid validation, the tracked run's params and the report all
-read it, so adding a learner is its module, its entry below and its tests.
+read it, so adding a learner is its module, its entry below and its tests. A learner's options
+are declared here once: the sweep's config keys (systems.<option>), the RunSpec's options and
+its run key, the tracked run's params all derive from these declarations (jobs.run.grid).
 """
 
 from __future__ import annotations
@@ -135,8 +137,11 @@ ENTRIES = (
     Entry("pw", "PW Q({lam})", pw, (
         Option("cutoff", pw.DEFAULT_CUTOFF, validate.unit_interval,
                "trace cutoff ε (the paper's value is illegible; 0.01 is ours)"),
+        # Two defaults, on purpose: the core's (here) is the paper as printed; the sweep's
+        # (conf/systems/table1.yaml: pw_rate: own) is the rule the paper's figures match.
         Option("pw_rate", "current", one_of(*pw.RATES),
-               "current: α_k(s_t, a_t) for every traced SAP, as printed; own: each SAP's"),
+               "current: α_k(s_t, a_t) for every traced SAP, as printed (the core's default); "
+               "own: each SAP's, Fast Q(λ)'s rule (the sweep's default)"),
     ), order=2, color="tab:orange", colormap="Oranges", marker="s", legend="PW Q(λ)"),
     Entry("naive", "Naive Q({lam})", naive, (), order=3, color="tab:green",
           colormap="Greens", marker="^", legend="naive Q(λ)"),
