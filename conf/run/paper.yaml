@@ -9,3 +9,5 @@ step_reward: -1.0
 p_max_start: 0.5
 p_max_end: 1.0
 reset_at_goal: true
+steps_by_learner: null    # a learner's own run length, e.g. {naive: 5000}: monitor_every and
+                          # final_window are clipped to it (experiment=scale)
