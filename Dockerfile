@@ -34,7 +34,7 @@ RUN packages="cron tzdata" \
  && python3 -m venv /opt/venv \
  && useradd --create-home --uid 1000 qlambda \
  && mkdir -p /mlartifacts /home/qlambda/.cache/numba \
- && chown qlambda:qlambda /mlartifacts /home/qlambda/.cache/numba
+ && chown qlambda:qlambda /mlartifacts /home/qlambda/.cache /home/qlambda/.cache/numba
 WORKDIR /app
 
 # The dependencies, in a stage of their own: the final image takes the virtual environment

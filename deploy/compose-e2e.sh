@@ -188,6 +188,8 @@ copy_project() {  # the checkout's files (tracked and untracked, not ignored), o
         git -C "$REPO" archive "$SOURCE" | tar -C "$WORK/project" -xf -
     fi
     [ -f "$WORK/project/Dockerfile" ] || { echo "no Dockerfile in the copy"; return 1; }
+    # the layer cache keys COPY on file modes too: make them independent of umask and source
+    chmod -R u=rwX,go=rX "$WORK/project"
     if [ "$SOURCE" = worktree ]; then
         echo "$(git -C "$REPO" rev-parse --short HEAD) + working tree"
     else

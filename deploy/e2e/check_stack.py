@@ -46,13 +46,13 @@ def request(url: str, body: dict | None = None, headers: dict | None = None,
         return error.code, error.read()
 
 
-def api(uri: str, path: str, body: dict | None = None, **query) -> dict:
-    url = f"{uri.rstrip('/')}/api/2.0/mlflow/{path}"
+def api(uri: str, endpoint: str, body: dict | None = None, **query) -> dict:
+    url = f"{uri.rstrip('/')}/api/2.0/mlflow/{endpoint}"
     if query:
         url += "?" + urllib.parse.urlencode(query)
     status, text = request(url, body, method="POST" if body is not None else "GET")
     if status != 200:
-        raise CheckFailed(f"{path}: HTTP {status}: {text[:200]!r}")
+        raise CheckFailed(f"{endpoint}: HTTP {status}: {text[:200]!r}")
     return json.loads(text or b"{}")
 
 
