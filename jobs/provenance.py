@@ -16,6 +16,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import qlambda
+
 REPO_DIR = Path(__file__).resolve().parent.parent  # the checkout holding jobs/ and qlambda/
 PACKAGES = ("qlambda", "numpy", "numba", "ray", "mlflow", "hydra-core", "omegaconf", "tqdm")
 
@@ -68,8 +70,6 @@ def _module_version(name: str) -> str:
 
 def code_version() -> str:
     """qlambda's version + commit, "-dirty" when tracked files differ from it."""
-    import qlambda
-
     commit = git_commit()
     suffix = "" if commit == "unknown" else f"+g{commit[:12]}" + ("-dirty" if git_dirty() else "")
     return f"{qlambda.__version__}{suffix}"

@@ -108,6 +108,11 @@ M_UPDATES_PER_STEP = "updates_per_step"
 M_GOALS = "goals"
 M_OPTIMUM = "optimum_final"  # best possible final_performance on this maze (from shortest_path)
 POINT_METRICS = (M_FINAL, M_TOTAL, M_CPU, M_UPDATES_PER_STEP, M_GOALS, M_OPTIMUM)
+# each scalar a run measured: its metric and the qlambda.RunResult field it records (M_OPTIMUM
+# is the maze's, from the worker)
+RESULT_METRICS: Mapping[str, str] = MappingProxyType({
+    M_FINAL: "final_performance", M_TOTAL: "total_performance", M_CPU: "cpu_time_s",
+    M_UPDATES_PER_STEP: "updates_per_step", M_GOALS: "goals"})
 
 # --- curves of a child run, logged as step metrics (step = environment steps) ---------------
 C_REWARD = "curve/reward_per_block"  # reward collected in the block ending at `step`

@@ -18,8 +18,8 @@ import pytest
 from scipy import stats as scipy_stats
 
 from jobs import vocab
-from jobs.report import claims
-from jobs.report.claims import FAIL, INCONCLUSIVE, NA, PASS
+from jobs.report import claims, formats
+from jobs.report.formats import FAIL, INCONCLUSIVE, NA, PASS
 from jobs.report.paper import load_table
 from jobs.report.stats import Row, Stat
 from jobs.vocab import system_name
@@ -69,7 +69,7 @@ def verdicts(rows) -> dict[int, str]:
     return {c.number: c.verdict for c in claims.check_claims(rows)}
 
 
-def claim(rows, number) -> claims.Claim:
+def claim(rows, number) -> formats.Claim:
     return claims.CHECKS[number - 1](rows)
 
 
@@ -338,8 +338,8 @@ def test_every_verdict_carries_its_statistic_interval_and_parts():
 
 def test_summary_counts_every_verdict():
     result = claims.check_claims(full_grid(mazes=3)[:3])
-    assert claims.summary(result).endswith("N/A")
-    assert "INCONCLUSIVE" in claims.summary(result)
+    assert formats.summary(result).endswith("N/A")
+    assert "INCONCLUSIVE" in formats.summary(result)
 
 
 def test_in_a_lambda_beta_grid_the_papers_beta_speaks_for_its_lambda():

@@ -25,7 +25,7 @@ from jobs import vocab
 from jobs.errors import UserError
 from jobs.ops import nightly
 from jobs.ops.nightly import Finding, Night, Options, compare
-from jobs.report.claims import Claim
+from jobs.report.formats import Claim
 from jobs.report.results import Excluded, Selection
 from jobs.report.stats import Row, Stat
 

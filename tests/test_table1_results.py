@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from jobs import vocab
 from jobs.report import results
-from jobs.report.results import Point, Sweep
+from jobs.report.results import Point, RecordedSweep
 
-SWEEP = Sweep(tracking_uri="sqlite:///x", experiment_id="1", experiment_name="qlambda",
+SWEEP = RecordedSweep(tracking_uri="sqlite:///x", experiment_id="1", experiment_name="qlambda",
               run_id="parent", run_name="p", status="FINISHED", start_time=0,
               tags={vocab.TAG_CODE_VERSION: "v1", vocab.TAG_RESULTS_VERSION: "1"},
               params={vocab.P_RUNS: "4"})
@@ -80,13 +80,13 @@ def test_missing_points_are_the_holes_in_the_grid():
 
 
 def test_a_sweep_that_says_nothing_about_its_size_is_complete_when_nothing_is_left_out():
-    sweep = Sweep(**{**SWEEP.__dict__, "params": {}})
+    sweep = RecordedSweep(**{**SWEEP.__dict__, "params": {}})
     chosen = results.select([point("a")], sweep)
     assert not chosen.partial and chosen.expected is None
 
 
 def test_a_failed_attempt_of_a_point_that_has_a_finished_run_is_listed_not_a_gap():
-    sweep = Sweep(**{**SWEEP.__dict__, "params": {vocab.P_RUNS: "1"}})
+    sweep = RecordedSweep(**{**SWEEP.__dict__, "params": {vocab.P_RUNS: "1"}})
     chosen = results.select([point("failed", key="k", status="FAILED"), point("ok", key="k")],
                             sweep)
     assert [p.run_id for p in chosen.included] == ["ok"]

@@ -23,6 +23,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from mlflow.tracking import MlflowClient
+
 from jobs import vocab
 from jobs.ops.bench_sweep import latest_sweep
 
@@ -52,8 +54,6 @@ def grid_overrides(args: argparse.Namespace) -> list[str]:
 
 def store_numbers(uri: str) -> tuple[Any, int, int]:
     """The newest sweep's parent run; its FINISHED child runs and their distinct keys."""
-    from mlflow.tracking import MlflowClient
-
     client = MlflowClient(tracking_uri=uri)
     exp = client.get_experiment_by_name(vocab.DEFAULT_EXPERIMENT)
     parent = latest_sweep(client, exp.experiment_id)

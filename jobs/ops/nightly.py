@@ -1,4 +1,5 @@
-"""``python -m jobs.nightly [overrides...]``: one nightly reproduction of Table 1, checked.
+"""The nightly reproduction's judgement (``python -m jobs.nightly``, jobs/nightly.py, runs the
+sweep and its report, then this module compares and records): one night of Table 1, checked.
 
     python -m jobs.nightly                                   # table1, local Ray, ./qlambda-runs
     python -m jobs.nightly experiment=smoke tracking.uri=http://127.0.0.1:5000 cluster.address=auto
@@ -32,21 +33,17 @@ one line on stderr, exit 2, before anything runs.
 from __future__ import annotations
 
 import math
-import os
-import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from datetime import datetime
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from jobs import vocab
-from jobs.cli import cli_errors
-from jobs.errors import CheckFailed, RunsFailed, UserError, one_line
+from jobs.errors import UserError
 from jobs.provenance import code_version
-from jobs.report import claims, results, stats, table1
+from jobs.report import claims, results, stats
 from jobs.report.stats import (
     CONFIDENCE,
     MIN_MAZES,
@@ -61,33 +58,11 @@ from jobs.run.config import resolve
 from jobs.run.executor import probe_address
 from jobs.run.grid import parse_sweep
 from jobs.run.spool import driver_id
-from jobs.run.sweep import run_sweep
 from jobs.run.tracking import Tracker
 
-PROG = "python -m jobs.nightly"
 NIGHTLY_GROUP = "+nightly=default"  # conf/nightly/default.yaml, composed over conf/sweep.yaml
 CLAIM_NUMBERS = tuple(range(1, 8))
 Q_LEARNING = "Q-learning"
-
-USAGE = f"""usage: {PROG} [--debug] [override ...]
-
-One nightly reproduction: runs the preset (default experiment=table1) as a fresh sweep
-tagged {vocab.TAG_NIGHTLY}=<date>, builds Table 1, and compares it with the paper's claims
-and with the last successful nightly of the preset in the same store. Exit 0: no
-regression; 1: regression (the summary says which); 2: bad input or unreachable services.
-
-Every jobs.sweep override works (experiment=smoke tracking.uri=http://host:5000
-cluster.address=auto ...), and:
-  nightly.total_tolerance=0.02     fraction a row's total performance may move (a regression:
-                                   its paired change significantly beyond it)
-  nightly.cpu_tolerance=0.25       fraction a row's CPU time / Q-learning's may grow (likewise)
-  nightly.min_cpu_s=0.05           shorter runs (Q-learning's mean CPU s): ratios not compared
-  nightly.claims_must_hold=[1,2,3,5,6]  claims that must not FAIL: all, none or [1,5,...]
-  nightly.baseline=RUN_ID          compare with this parent run instead of the last good one
-  nightly.date=2026-01-31          the date to record (default: today)
-  nightly.out_dir=DIR              where the report files go
-"""
-
 
 # --- options ------------------------------------------------------------------------------
 
@@ -174,7 +149,7 @@ class Night:
     code_version: str | None
     sweep_id: str
     rows: list  # jobs.report.stats.Row
-    claims: list  # jobs.report.claims.Claim
+    claims: list  # jobs.report.formats.Claim
     selection: Any  # jobs.report.results.Selection; None if no run could go into the table
     failure: str | None = None  # why there is no table at all
 
@@ -549,90 +524,8 @@ def preflight(sweep) -> None:
         probe_address(sweep.cluster.address, min(sweep.cluster.connect_timeout_s, 5.0))
 
 
-def run_night(sweep, opts: Options, out=None) -> NightReport | int:
-    """Sweep, report, compare, record. Returns the NightReport, or the sweep's exit code if it
-    was interrupted."""
-
-    out = out or sys.stdout
-    if sweep.dry_run:  # dry_run=true: the runs it would start; nothing to compare
-        return run_sweep(sweep, out=out)
-    preflight(sweep)
-    tracker = Tracker(sweep.tracking)
-    baseline = previous_nightly(tracker, sweep.preset, opts.baseline)
-    print(f"nightly {opts.date}: preset {sweep.preset}, {len(sweep.specs)} runs; "
-          + (f"will compare with nightly {baseline}" if baseline else
-             f"no previous successful nightly of preset {sweep.preset} in experiment "
-             f"{tracker.experiment_name!r}: will compare with the paper alone"), file=out)
-    try:
-        code = run_sweep(sweep, out=out)
-    except RunsFailed as exc:  # the table will say which runs are missing: a regression
-        print(f"{PROG}: {one_line(exc, limit=2000)}", file=sys.stderr)
-        code = vocab.EXIT_OK
-    if code != vocab.EXIT_OK:
-        return code  # interrupted: the sweep said how to resume; nothing to compare
-    run_id = find_own_parent(tracker, sweep.sweep_id)
-    if run_id is None:
-        raise RuntimeError(f"the sweep finished but its parent run (sweep id {sweep.sweep_id}, "
-                           f"driver pid {os.getpid()}) is not in {tracker.uri}")
-    out_dir = Path(opts.out_dir) if opts.out_dir else (
-        tracker.store_dir / "nightly" / f"{opts.date}-{run_id[:8]}")
-    night = tonight(tracker, run_id, sweep.sweep_id, opts.date, out_dir)
-    previous = night_from_store(tracker.uri, baseline) if baseline else None
-    findings = compare(night, previous, opts)
-    summary = summary_markdown(night, previous, findings, opts, preset=sweep.preset,
-                               experiment=tracker.experiment_name, tracking_uri=tracker.uri,
-                               baseline_note=baseline_note(previous))
-    (out_dir / "summary.md").write_text(summary, encoding="utf-8")
-    record(tracker, run_id, summary, findings, opts, baseline)
-    return NightReport(run_id, findings, summary)
-
-
-def tonight(tracker, run_id: str, sweep_id: str, date: str, out_dir: Path) -> Night:
-    """This night's Table 1 report (written to ``out_dir``, logged to the parent run)."""
-
-    try:
-        report = table1.report_for_sweep(tracker.uri, tracker.experiment_name, run_id,
-                                         out_dir=out_dir)
-        night = night_from_report(report, date)
-    except UserError as exc:  # not one run made it into the table: the worst regression
-        night = empty_night(run_id, date, sweep_id, str(exc))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    return night
-
-
 def baseline_note(previous: Night | None) -> str:
     if previous is None:
         return "no previous successful nightly of this preset in this store (the paper alone)"
     return (f"nightly `{previous.run_id}` of {previous.date or '?'} (code version "
             f"{previous.code_version})")
-
-
-def _main(argv: list[str]) -> int:
-    if any(a in ("-h", "--help") for a in argv):
-        print(USAGE, end="")
-        return 0
-    overrides = [a for a in argv if a != "--debug"]
-    unknown = [a for a in overrides if a.startswith("-")]
-    if unknown:
-        raise UserError(f"unknown option {unknown[0]!r} (see {PROG} --help)")
-    sweep, opts = load(overrides)
-    # MLflow prints a "View run" link per run to a tracking server: 220 lines of noise here
-    os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
-    outcome = run_night(sweep, opts)
-    if isinstance(outcome, int):
-        return outcome
-    print(outcome.summary)
-    if outcome.regressed:
-        n = sum(f.regression for f in outcome.findings)
-        raise CheckFailed(f"REGRESSION: {n} finding(s); summary logged to parent run "
-                          f"{outcome.run_id} as {vocab.A_NIGHTLY_SUMMARY}")
-    return vocab.EXIT_OK
-
-
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    return cli_errors(_main, argv, PROG)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

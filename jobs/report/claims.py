@@ -32,12 +32,24 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 
 import numpy as np
 
 from jobs import vocab
 from jobs.report import stats
+from jobs.report.formats import (
+    _DIFF,
+    FAIL,
+    FORMATS,
+    INCONCLUSIVE,
+    NA,
+    PASS,
+    Claim,
+    Part,
+    format_quantity,
+    interval_text,
+)
 from jobs.report.paper import load_table
 from jobs.report.stats import (
     CONFIDENCE,
@@ -51,10 +63,6 @@ from jobs.report.stats import (
     t_interval,
     t_pvalue,
 )
-from jobs.report.tables import format_quantity
-
-PASS, FAIL, INCONCLUSIVE, NA = "PASS", "FAIL", "INCONCLUSIVE", "N/A"
-VERDICTS = (PASS, FAIL, INCONCLUSIVE, NA)
 
 # --- the bars and margins, each with its reason ------------------------------------------
 ALPHA = 0.05  # the error rate of every test: the 95% intervals shown beside each verdict
@@ -86,50 +94,7 @@ BEST_SYSTEMS = ("Q-learning", "Fast Q(0.95)")  # claim 7: "best for standard Q-l
 FINAL_MARGIN_SHARE = 0.025  # claim 7: a best system is shown best when no row beats it by
 # more than 2.5% of the optimum (~1.0K of ~41.6K): one goal (1,001 reward) in the final
 # window, the unit the final performance is counted in.
-OPTIMUM_SHARE = 0.95  # not a test: the reference line "95% of the optimum" in perf_by_lambda
 LAMBDA_BEST = 0.95  # the paper's best λ (claims 3 and 5)
-
-
-@dataclass(frozen=True)
-class Part:
-    """One comparison inside a claim: its statistic, the 95% interval, and its verdict."""
-
-    label: str  # "Fast Q(0.9) / Q-learning"
-    statistic: float
-    low: float
-    high: float
-    verdict: str
-    n_mazes: int
-    detail: str = ""  # the bar, p-values, or why there is no test
-    decides: bool = True  # False: reported beside the claim, not part of its verdict
-    slack: float = math.nan  # how far the interval is from the bar, on the claim's side
-
-
-@dataclass(frozen=True)
-class Claim:
-    number: int
-    statement: str  # the paper's claim in its words
-    test: str  # what we check
-    verdict: str  # PASS, FAIL, INCONCLUSIVE or N/A
-    evidence: str  # the numbers behind the verdict, or why it is N/A / INCONCLUSIVE
-    figures: tuple[str, ...] = field(default=())  # names of the report's figures to look at
-    statistic: float = math.nan  # the deciding part's statistic and 95% interval
-    low: float = math.nan
-    high: float = math.nan
-    parts: tuple[Part, ...] = ()
-    kind: str = "ratio"  # what the statistic is: a "ratio", a "difference" or a "share"
-    context: str = ""  # what the evidence says before its comparisons
-
-    @property
-    def failed(self) -> bool:
-        return self.verdict == FAIL
-
-    @property
-    def headline(self) -> str:
-        """``1.21 [1.15, 1.30]``: the deciding statistic and its interval ("–": none)."""
-        if math.isnan(self.statistic):
-            return "–"
-        return interval_text(self.statistic, self.low, self.high, FORMATS[self.kind])
 
 
 def canonical(rows: Sequence[Row]) -> list[Row]:
@@ -157,34 +122,6 @@ def _row(rows: Sequence[Row], system: str) -> Row | None:
 
 def _has(row: Row | None, metric: str) -> bool:
     return row is not None and bool(row.samples.get(metric))
-
-
-# --- formatting -------------------------------------------------------------------------
-
-
-def _RATIO(x: float) -> str:  # noqa: N802 - a formatter, named like a constant
-    return "–" if math.isnan(x) else f"{x:.2f}"
-
-
-def _DIFF(x: float) -> str:  # noqa: N802
-    if math.isnan(x):
-        return "–"
-    if abs(x) < 1e3:
-        return f"{x:+.0f}".replace("-0", "0").replace("+0", "0")
-    return ("+" if x > 0 else "") + format_quantity(x)
-
-
-def _PERCENT(x: float) -> str:  # noqa: N802
-    return "–" if math.isnan(x) else f"{x:+.1%}"
-
-
-FORMATS = {"ratio": _RATIO, "difference": _DIFF, "share": _PERCENT}
-
-
-def interval_text(statistic: float, low: float, high: float, fmt: Callable = _RATIO) -> str:
-    if math.isnan(low) or math.isnan(high):
-        return fmt(statistic)
-    return f"{fmt(statistic)} [{fmt(low)}, {fmt(high)}]"
 
 
 def _part_text(part: Part, fmt: Callable) -> str:
@@ -508,12 +445,6 @@ CHECKS = (claim_fast_flat, claim_pw_grows, claim_fast_beats_pw, claim_fast_cheap
 def check_claims(rows: Sequence[Row]) -> list[Claim]:
     """All seven claims, in the paper's order."""
     return [check(rows) for check in CHECKS]
-
-
-def summary(claims: Sequence[Claim]) -> str:
-    """``3 PASS, 1 FAIL, 2 INCONCLUSIVE, 1 N/A``."""
-    counts = {v: sum(c.verdict == v for c in claims) for v in VERDICTS}
-    return ", ".join(f"{n} {v}" for v, n in counts.items())
 
 
 def as_record(claim: Claim) -> dict:

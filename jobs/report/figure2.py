@@ -17,6 +17,14 @@ As in the paper, Fast Q(λ) rescales by sweeping H (``rescale="sweep"``; the cor
 rescales each state lazily, when it is next updated, and has no sweeps to show), ε_m = ε =
 1e-6 and a SAP leaves H once its trace falls below ε_m (``trace_floor`` = ε; the core's
 default keeps traces one rescale longer, for exactness).
+
+Beyond the paper (issue 19), a panel of its own (``worst_case_beyond``): Fast Watkins Q(λ),
+Fast Sarsa(λ) and true online Sarsa(λ) on the same stream, beside Fast Q(λ). The stream's
+next action a_{t+1} (which Sarsa's target and Watkins' cut need) is (t + 1) mod |A|; every
+Q-value of the fresh state s_{t+1} is equal, so every action there is greedy (a tie counts
+as greedy) and Watkins never cuts: its worst case. These learners rescale lazily, each
+state when it is next updated (the core's only way for them), so they have no sweeps: at
+most 2|A| + 2 updates a step.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+import qlambda
 from jobs.provenance import package_version
 
 # Figure 2 depends on no sweep, only on the code: it is made once per version of the code
@@ -44,6 +53,7 @@ N_ACTIONS = 5
 EPSILON = 1e-6  # the paper's accuracy for Figure 2: PW's cutoff and Fast Q(λ)'s ε_m
 GAMMA = 0.99  # the maze experiment's discount (NOTES.md §3); Figure 2's is not legible
 STEPS = 1500  # long enough for PW Q(0.99) (plateau near 687 steps) and a few Fast sweeps
+BEYOND = ("fast", "watkins", "sarsa", "true_online_sarsa")  # the panel beyond the paper
 
 
 @dataclass(frozen=True)
@@ -71,15 +81,13 @@ def count_updates(algorithm: str, lam: float, *, steps: int = STEPS,
                   n_actions: int = N_ACTIONS, gamma: float = GAMMA,
                   epsilon: float = EPSILON) -> Counts:
     """Updates per step of the real learner on a never-repeating experience stream."""
-    import qlambda  # the core is imported only when Figure 2 is drawn
-
     learner = qlambda.make_learner(algorithm, steps + 1, n_actions, gamma=gamma, lam=lam,
                                    cutoff=epsilon, rescale_threshold=epsilon,
                                    trace_floor=epsilon, rescale="sweep")
     per_step = np.zeros(steps, dtype=np.int64)
     for t in range(steps):
         before = learner.updates
-        learner.update(t, t % n_actions, -1.0, t + 1, False)
+        learner.update(t, t % n_actions, -1.0, t + 1, False, a_next=(t + 1) % n_actions)
         per_step[t] = learner.updates - before
     return Counts(algorithm, lam, per_step)
 
@@ -90,6 +98,14 @@ def worst_case(lambdas=LAMBDAS, *, steps: int = STEPS, n_actions: int = N_ACTION
     return [count_updates(algorithm, lam, steps=steps, n_actions=n_actions, gamma=gamma,
                           epsilon=epsilon)
             for algorithm in ("pw", "fast") for lam in lambdas]
+
+
+def worst_case_beyond(lambdas=LAMBDAS, *, steps: int = STEPS, n_actions: int = N_ACTIONS,
+                      gamma: float = GAMMA, epsilon: float = EPSILON) -> list[Counts]:
+    """Fast Q(λ) and the learners beyond the paper at each λ: the data of the beyond panel."""
+    return [count_updates(algorithm, lam, steps=steps, n_actions=n_actions, gamma=gamma,
+                          epsilon=epsilon)
+            for algorithm in BEYOND for lam in lambdas]
 
 
 def code_key(*extra: bytes | str) -> str:

@@ -11,12 +11,15 @@ import io
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import matplotlib
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.ticker import EngFormatter
 
-from jobs.report.claims import OPTIMUM_SHARE
+from jobs.report import figure2
 from jobs.report.figure2 import EPSILON, GAMMA, N_ACTIONS, Counts, fast_average, pw_plateau
 from jobs.report.stats import MeanCurve, Row
 from qlambda.learners import REGISTRY
@@ -27,6 +30,7 @@ PAPER_FIG4B = ("Q-learning", "Fast Q(0.7)", "Fast Q(0.9)", "Fast Q(0.99)",
                "PW Q(0.7)", "PW Q(0.9)", "PW Q(0.99)")
 MAX_LINES = 7  # more rows than this: draw the paper's choice of systems instead of all
 DPI = 110
+OPTIMUM_SHARE = 0.95  # the reference line "95% of the optimum" in perf_by_lambda (not a test)
 FIGURE2_SETTING = f"|A| = {N_ACTIONS}, ε = {EPSILON:g}, γ = {GAMMA:g}".replace("e-0", "e-")
 
 # What each figure shows, for the report's captions
@@ -39,6 +43,17 @@ CAPTIONS = {
              f"({', '.join(PAPER_FIG4B)}).",
     "fig2": f"Figure 2: worst-case Q-value updates per time step (every SAP occurs once, "
             f"{FIGURE2_SETTING}), counted by the real learners on a never-repeating stream.",
+    "fig2_beyond": "Figure 2 beyond the paper: worst-case Q-value updates per time step of Fast "
+                   "Watkins Q(λ), Fast Sarsa(λ) and true online Sarsa(λ) beside Fast Q(λ) (every "
+                   f"SAP occurs once, {FIGURE2_SETTING}; the next action (t + 1) mod |A|, greedy "
+                   "in the fresh state, so Watkins never cuts), counted by the real learners.",
+    "beyond_curves": "Learning curves: reward per monitoring block against environment steps, "
+                     "mean ± std over the runs of each system (mazes × seeds).",
+    "beyond_cpu": "Cumulative CPU seconds of the learning loop against environment steps, "
+                  "mean ± std over runs.",
+    "scale": "ns per step (a run's CPU time over its steps) against the number of states, "
+             "log-log, one line per learner at λ = 0.95 (left); against λ at the largest maze "
+             "(right).",
     "cpu_by_lambda": "Mean CPU time per run against λ (bars: the 95% bootstrap interval of "
                      "the mean, mazes resampled; runs timed by the sweep's code on its host); "
                      "the line is Q-learning, its band Q-learning's interval.",
@@ -57,15 +72,17 @@ def _png(fig: Figure) -> bytes:
 
 def palette(rows: Sequence[Row]) -> dict[str, tuple]:
     """Q-learning black; Fast Q(λ) blues, PW oranges, darker for larger λ: shades spread
-    evenly over the rows of each algorithm, so neighbouring λs stay distinguishable."""
-    from matplotlib import colormaps
-
+    evenly over the rows of each algorithm, so neighbouring λs stay distinguishable; a
+    learner with one row has its registry colour."""
     colors: dict[str, tuple] = {}
     for algorithm in {r.algorithm for r in rows}:
         group = sorted((r for r in rows if r.algorithm == algorithm),
                        key=lambda r: (r.lam, r.system))
         if algorithm == "q":
             colors.update({r.system: (0.0, 0.0, 0.0, 1.0) for r in group})
+            continue
+        if len(group) == 1 and algorithm in REGISTRY:  # one line: the learner's own colour
+            colors[group[0].system] = to_rgba(REGISTRY[algorithm].color)
             continue
         cmap = colormaps[REGISTRY[algorithm].colormap if algorithm in REGISTRY else "Purples"]
         for i, row in enumerate(group):
@@ -126,38 +143,66 @@ def figure_4b(rows: Sequence[Row], curves: Mapping[str, MeanCurve]) -> bytes:
 
 def figure_2(counts: Sequence[Counts]) -> bytes:
     """Worst-case Q-value updates per step of PW and Fast Q(λ), with the paper's bounds."""
+    return _worst_case_figure(
+        counts, f"Figure 2: worst-case Q-value updates per time step ({FIGURE2_SETTING})",
+        lambda lam: ((pw_plateau(lam) + 1, "tab:orange", "log ε / log γλ + 1"),
+                     (fast_average(), "tab:blue", "2|A| + 3")))
+
+
+def figure_2_beyond(counts: Sequence[Counts]) -> bytes:
+    """Figure 2's panels for the learners beyond the paper (and Fast Q(λ)): their bound is
+    2|A| + 2 (lazy rescaling: no sweeps)."""
+    return _worst_case_figure(
+        counts, f"Beyond the paper: worst-case updates per time step ({FIGURE2_SETTING})",
+        lambda lam: ((fast_average(), "tab:blue", "2|A| + 3"),
+                     (fast_average() - 1, "tab:red", "2|A| + 2")),
+        styles=("-", "--", "-.", ":"))  # the three lazy learners' counts coincide
+
+
+def _worst_case_figure(counts: Sequence[Counts], title: str, guides,
+                       styles: Sequence = ("-",)) -> bytes:
+    """One panel a λ: each learner's updates per step (the i-th in ``styles[i]``), and
+    ``guides(λ)``'s horizontal lines ((value, colour, label) each)."""
     lambdas = sorted({c.lam for c in counts})
     fig = Figure(figsize=(8, 2.6 * len(lambdas) + 0.6), layout="constrained")
     axes = fig.subplots(len(lambdas), 1, sharex=True, squeeze=False)[:, 0]
     for ax, lam in zip(axes, lambdas, strict=True):
-        for c in (c for c in counts if c.lam == lam):
+        for i, c in enumerate(c for c in counts if c.lam == lam):
             steps = np.arange(1, c.per_step.size + 1)
             known = REGISTRY.get(c.algorithm)
             tint, name = (known.color, known.legend) if known else ("tab:green", c.algorithm)
-            ax.plot(steps, c.per_step, color=tint, lw=1,
+            ax.plot(steps, c.per_step, color=tint, lw=1, ls=styles[i % len(styles)],
                     label=f"{name}: mean {c.mean:.1f} updates/step")
-        ax.axhline(pw_plateau(lam) + 1, color="tab:orange", ls=":", lw=1,
-                   label="log ε / log γλ + 1")
-        ax.axhline(fast_average(), color="tab:blue", ls=":", lw=1, label="2|A| + 3")
+        for value, tint, label in guides(lam):
+            ax.axhline(value, color=tint, ls=":", lw=1, label=label)
         ax.set_yscale("log")
         ax.set_ylabel("updates per step")
         ax.set_title(f"λ = {lam:g}", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="lower right")
     axes[-1].set_xlabel("time step (every SAP occurs once)")
-    fig.suptitle(f"Figure 2: worst-case Q-value updates per time step ({FIGURE2_SETTING})")
+    fig.suptitle(title)
     return _png(fig)
 
 
 def figure_2_of_this_code() -> bytes:
     """Figure 2 counted from this checkout's learners (``figure2.worst_case``), drawn once
     per version of the code that counts and draws it and then read back."""
-    import matplotlib
-
-    from jobs.report import figure2
-
     key = figure2.code_key(Path(__file__).read_bytes(), matplotlib.__version__)
     return figure2.cached(f"figure2-{key}.png", lambda: figure_2(figure2.worst_case()))
+
+
+def figure_2_beyond_of_this_code() -> bytes:
+    """The beyond panel counted from this checkout's learners, once per version of the code."""
+    key = figure2.code_key(Path(__file__).read_bytes(), matplotlib.__version__)
+    return figure2.cached(f"figure2-beyond-{key}.png",
+                          lambda: figure_2_beyond(figure2.worst_case_beyond()))
+
+
+def curves_figure(rows: Sequence[Row], curves: Mapping[str, MeanCurve], title: str,
+                  ylabel: str) -> bytes:
+    """Every row's mean curve (Figure 4's drawing without its choice of systems)."""
+    return _curve_figure(rows, curves, (), title, ylabel)
 
 
 def _by_lambda_panel(ax, rows: Sequence[Row], metric: str, ylabel: str):

@@ -8,10 +8,11 @@ from __future__ import annotations
 import base64
 import html
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from types import MappingProxyType
 
-from jobs.report import paper, tables
-from jobs.report.claims import FAIL, FORMATS, INCONCLUSIVE, NA, PASS, Claim, interval_text, summary
+from jobs.report import formats, paper
+from jobs.report.formats import FAIL, FORMATS, INCONCLUSIVE, NA, PASS, Claim, interval_text, summary
 from jobs.report.stats import CONFIDENCE
 
 STYLE = """
@@ -48,7 +49,7 @@ class ReportPage:
     subtitle: str  # which sweep
     status: str  # complete, or PARTIAL SWEEP and what was left out
     partial: bool
-    lines: Sequence[tables.TableLine]
+    lines: Sequence[formats.TableLine]
     claims: Sequence[Claim]
     figures: Mapping[str, bytes]  # name -> PNG
     excluded: Sequence[tuple[str, str, str, str]]  # (run id, what, status, reason)
@@ -59,6 +60,7 @@ class ReportPage:
     parent_tags: Mapping[str, str]
     timing: Sequence[tuple[str, str, str]] = ()  # (run id, what, why its CPU time is left out)
     timing_note: str = ""  # which code version and host the CPU figures are from
+    captions: Mapping[str, str] = field(default_factory=dict)  # figure name -> caption
 
 
 def esc(value) -> str:
@@ -76,17 +78,18 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[str]], text_cols=()) 
     return f"<table{css}><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
-def _figure(name: str, png: bytes) -> str:
-    from jobs.report.figures import CAPTIONS
-
+def _figure(name: str, png: bytes, captions: Mapping[str, str] = MappingProxyType({})) -> str:
+    """A figure, embedded; its caption from ``captions`` (jobs.report.figures.CAPTIONS: the
+    caller passes them, so this page imports no figure code), else its name."""
     data = base64.b64encode(png).decode("ascii")
-    caption = CAPTIONS.get(name, name)
+    caption = captions.get(name, name)
     return (f'<figure id="{esc(name)}"><img alt="{esc(caption)}" '
             f'src="data:image/png;base64,{data}"><figcaption>{esc(caption)}</figcaption>'
             "</figure>")
 
 
-def _claims(claims: Sequence[Claim], figures: Mapping[str, bytes]) -> tuple[str, set[str]]:
+def _claims(claims: Sequence[Claim], figures: Mapping[str, bytes],
+            captions: Mapping[str, str]) -> tuple[str, set[str]]:
     """Each claim's card, followed by those of its figures not shown yet (each figure is
     embedded once, beside the first claim that uses it; later claims link to it)."""
     shown: set[str] = set()
@@ -106,7 +109,7 @@ def _claims(claims: Sequence[Claim], figures: Mapping[str, bytes]) -> tuple[str,
             + (f'<p class="muted">Figures: {links}</p>' if links else "") + "</div>")
         for name in claim.figures:
             if name in figures and name not in shown:
-                parts.append(_figure(name, figures[name]))
+                parts.append(_figure(name, figures[name], captions))
                 shown.add(name)
     return "\n".join(parts), shown
 
@@ -126,10 +129,32 @@ def _parts_table(claim: Claim) -> str:
 def render(page: ReportPage) -> str:
     """The whole report as one HTML document."""
     verdicts = summary(page.claims)
+    table = _table(formats.HEADERS, [formats.display_cells(line) for line in page.lines])
+    claims_html, shown = _claims(page.claims, page.figures, page.captions)
+    rest = "\n".join(_figure(n, png, page.captions) for n, png in page.figures.items()
+                     if n not in shown)
+    return document(page, f"""<p><b>Claims:</b> {esc(verdicts)}</p>
+<h2 id="table1">Table 1</h2>
+<p class="muted">Ours: mean ± sample std over the runs of each row (mazes × seeds), then in
+brackets the {CONFIDENCE:.0%} bootstrap interval of the mean (mazes resampled, a maze's seeds
+together). CPU/Q is the geometric mean over mazes of a row's CPU time over Q-learning's on the
+same maze and seed, the only CPU figure comparable with a SPARCstation's; Fast/PW total (on a
+Fast row) is its mean total over PW's at the same λ and β, PW/Fast CPU (on a PW row) its CPU
+time over Fast's, both paired by maze and seed, with bootstrap intervals.</p>
+<p class="muted">{esc(page.timing_note)}</p>
+<div class="wide">{table}</div>
+<p class="muted">{esc(paper.LEGEND)}</p>
+<h2 id="claims">The paper's claims</h2>
+{claims_html}
+<h2 id="figures">More figures</h2>
+{rest or "<p>All figures are shown with the claims above.</p>"}""")
+
+
+def document(page: ReportPage, body: str) -> str:
+    """A report's HTML document: the title, which sweep and its status, ``body`` (the report's
+    own: Table 1's, or a preset's, jobs.report.beyond and .scale), then the runs left out,
+    the grid and the provenance."""
     banner_class = "partial" if page.partial else "complete"
-    table = _table(tables.HEADERS, [tables.display_cells(line) for line in page.lines])
-    claims_html, shown = _claims(page.claims, page.figures)
-    rest = "\n".join(_figure(n, png) for n, png in page.figures.items() if n not in shown)
     excluded = (_table(("run", "what", "status", "why left out"), page.excluded, text_cols=(0,))
                 if page.excluded else "<p>None: every child run is in the table.</p>")
     missing = ("<ul>" + "".join(f"<li>{esc(m)}</li>" for m in page.missing) + "</ul>"
@@ -148,21 +173,7 @@ def render(page: ReportPage) -> str:
 <h1>{esc(page.title)}</h1>
 <p class="muted">{esc(page.subtitle)}</p>
 <div class="banner {banner_class}">{esc(page.status)}</div>
-<p><b>Claims:</b> {esc(verdicts)}</p>
-<h2 id="table1">Table 1</h2>
-<p class="muted">Ours: mean ± sample std over the runs of each row (mazes × seeds), then in
-brackets the {CONFIDENCE:.0%} bootstrap interval of the mean (mazes resampled, a maze's seeds
-together). CPU/Q is the geometric mean over mazes of a row's CPU time over Q-learning's on the
-same maze and seed, the only CPU figure comparable with a SPARCstation's; Fast/PW total (on a
-Fast row) is its mean total over PW's at the same λ and β, PW/Fast CPU (on a PW row) its CPU
-time over Fast's, both paired by maze and seed, with bootstrap intervals.</p>
-<p class="muted">{esc(page.timing_note)}</p>
-<div class="wide">{table}</div>
-<p class="muted">{esc(paper.LEGEND)}</p>
-<h2 id="claims">The paper's claims</h2>
-{claims_html}
-<h2 id="figures">More figures</h2>
-{rest or "<p>All figures are shown with the claims above.</p>"}
+{body}
 <h2 id="left-out">Runs left out of the table</h2>
 {excluded}
 <h3>Grid points without a run</h3>

@@ -44,7 +44,7 @@ PROBE_TIMEOUT_S = 5.0
 
 
 @dataclass(frozen=True)
-class Sweep:
+class RecordedSweep:
     """The parent run of a sweep."""
 
     tracking_uri: str
@@ -207,7 +207,7 @@ def client_for(tracking_uri: str):
 
 
 def find_sweep(client, tracking_uri: str, experiment_name: str | None,
-               parent_run_id: str | None) -> Sweep:
+               parent_run_id: str | None) -> RecordedSweep:
     """The named parent run, or the latest sweep of ``experiment_name``."""
     if parent_run_id:
         try:
@@ -238,8 +238,8 @@ def find_sweep(client, tracking_uri: str, experiment_name: str | None,
     return _sweep(tracking_uri, experiment, runs[0])
 
 
-def _sweep(tracking_uri, experiment, run) -> Sweep:
-    return Sweep(
+def _sweep(tracking_uri, experiment, run) -> RecordedSweep:
+    return RecordedSweep(
         tracking_uri=tracking_uri, experiment_id=experiment.experiment_id,
         experiment_name=experiment.name, run_id=run.info.run_id,
         run_name=run.info.run_name or "", status=run.info.status,
@@ -250,7 +250,7 @@ def _sweep(tracking_uri, experiment, run) -> Sweep:
 # --- reading child runs -----------------------------------------------------------------
 
 
-def child_runs(client, sweep: Sweep) -> list:
+def child_runs(client, sweep: RecordedSweep) -> list:
     """Every live child run of the sweep's parent (all pages; on a SQLite store read with
     a few queries: ``jobs.run.sqlstore.child_runs``)."""
     store = sqlstore.sql_store(client)
@@ -347,7 +347,7 @@ def _as_curves(histories: dict[str, list]) -> dict:
 # --- deciding what may be averaged ------------------------------------------------------
 
 
-def exclusion_reason(point: Point, sweep: Sweep, accept_code_versions: bool) -> str | None:
+def exclusion_reason(point: Point, sweep: RecordedSweep, accept_code_versions: bool) -> str | None:
     """Why ``point`` must stay out of Table 1, or None if it may go in."""
     if point.status != "FINISHED":
         return f"{point.status}: the run did not finish"
@@ -389,7 +389,7 @@ def label_rows(points: Sequence[Point]) -> list[Point]:
     return out
 
 
-def select(points: Sequence[Point], sweep: Sweep, *, accept_code_versions: bool = False,
+def select(points: Sequence[Point], sweep: RecordedSweep, *, accept_code_versions: bool = False,
            missing: list[str] | None = None, expected: int | None = None) -> Selection:
     """Split runs into those Table 1 averages and those it reports as left out.
 
@@ -421,7 +421,8 @@ def select(points: Sequence[Point], sweep: Sweep, *, accept_code_versions: bool 
                         sweep)
 
 
-def timing_reference(points: Sequence[Point], sweep: Sweep) -> tuple[str | None, str | None]:
+def timing_reference(points: Sequence[Point],
+                     sweep: RecordedSweep) -> tuple[str | None, str | None]:
     """(code version, host) whose CPU times may be compared: the sweep's code version, and the
     host that timed most of the runs it timed (on a tie, the first in name order), else the
     host the sweep ran on."""
@@ -444,7 +445,7 @@ def timing_reason(point: Point, reference: tuple[str | None, str | None]) -> str
     return None
 
 
-def mark_timings(selection: Selection, sweep: Sweep) -> Selection:
+def mark_timings(selection: Selection, sweep: RecordedSweep) -> Selection:
     """Mark the included runs whose CPU time is comparable (``timed_here``) and list the
     others in ``timed_elsewhere``."""
     reference = timing_reference(selection.included, sweep)
@@ -459,7 +460,8 @@ def mark_timings(selection: Selection, sweep: Sweep) -> Selection:
                    timing_reference=reference)
 
 
-def apply_retimings(selection: Selection, retimed: dict[str, dict], sweep: Sweep) -> Selection:
+def apply_retimings(selection: Selection, retimed: dict[str, dict],
+                    sweep: RecordedSweep) -> Selection:
     """Replace the CPU times (the scalar and the curve) of the runs ``retimed`` holds (run id
     -> {cpu_time_s, cpu_curve, block_ends, host, code_version}), then mark the timings again."""
     points = []
@@ -491,7 +493,7 @@ def missing_points(points: Sequence[Point]) -> list[str]:
             if (maze, seed) not in covered[row]]
 
 
-def read_listing(client, sweep: Sweep) -> list[dict] | None:
+def read_listing(client, sweep: RecordedSweep) -> list[dict] | None:
     """The sweep's ``runs.json``: every grid point and the run that holds it (None if the
     sweep did not get to write it, e.g. it crashed)."""
     try:
@@ -523,7 +525,7 @@ def _listed_point(entry: dict, varying_beta: set[str]) -> str:
     return f"{system}{beta}, maze {entry.get('maze_index')}, seed {entry.get('seed')}"
 
 
-def gather(client, sweep: Sweep) -> tuple[list[Point], list[str] | None, int | None]:
+def gather(client, sweep: RecordedSweep) -> tuple[list[Point], list[str] | None, int | None]:
     """The sweep's runs: its child runs and the earlier runs it reused, plus the grid points
     without any run and how many points there are (both None where the sweep did not list
     its grid)."""
@@ -547,7 +549,7 @@ def gather(client, sweep: Sweep) -> tuple[list[Point], list[str] | None, int | N
     return points, missing, len(listing)
 
 
-def selection_of(client, sweep: Sweep, *, accept_code_versions: bool = False) -> Selection:
+def selection_of(client, sweep: RecordedSweep, *, accept_code_versions: bool = False) -> Selection:
     """The sweep's runs read from the store and sorted into Table 1's and the rest; unlike
     load, a sweep with nothing usable is an empty selection, not an error."""
     points, missing, expected = gather(client, sweep)
@@ -556,7 +558,8 @@ def selection_of(client, sweep: Sweep, *, accept_code_versions: bool = False) ->
 
 
 def load(tracking_uri: str, experiment_name: str | None, parent_run_id: str | None, *,
-         accept_code_versions: bool = False, curves: bool = True) -> tuple[Sweep, Selection]:
+         accept_code_versions: bool = False,
+         curves: bool = True) -> tuple[RecordedSweep, Selection]:
     """Find the sweep, read its runs (and, unless ``curves`` is False, their curves), and
     select Table 1's runs. Raises UserError on bad input or a sweep with nothing usable."""
     client = client_for(tracking_uri)

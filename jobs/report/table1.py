@@ -44,7 +44,7 @@ import qlambda
 from jobs import vocab
 from jobs.provenance import code_version, package_version
 from jobs.report import claims as claims_mod
-from jobs.report import figures, results, stats, tables
+from jobs.report import figures, formats, results, stats, tables
 from jobs.report import page as pages
 from jobs.report.results import quiet_mlflow
 from jobs.run.grid import REPORTS, parse_sweep
@@ -60,7 +60,7 @@ class Report:
     out_dir: Path
     html: Path
     files: dict[str, Path]
-    sweep: object  # jobs.report.results.Sweep
+    sweep: object  # jobs.report.results.RecordedSweep
     selection: object  # jobs.report.results.Selection
     rows: list
     claims: list
@@ -261,7 +261,7 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
         "readme.md": readme_markdown(sweep, notes, lines, verdicts),
         "claims.json": json.dumps(_json_safe({
             "parent_run_id": sweep.run_id, "partial": selection.partial,
-            "status": notes[1], "summary": claims_mod.summary(verdicts),
+            "status": notes[1], "summary": formats.summary(verdicts),
             "confidence": stats.CONFIDENCE,
             "claims": [claims_mod.as_record(c) for c in verdicts],
             "table": tables.records(lines),
@@ -281,8 +281,15 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
         missing=selection.missing, grid=grid_summary(selection, rows),
         provenance=provenance(sweep), parent_params=sweep.params, parent_tags=sweep.tags,
         timing=[(e.point.run_id, e.point.describe, e.reason) for e in selection.timed_elsewhere],
-        timing_note=" ".join(notes[-1 - len(retime_notes):]))
+        timing_note=" ".join(notes[-1 - len(retime_notes):]), captions=figures.CAPTIONS)
     texts["report.html"] = pages.render(page)
+    files = write_files(out_dir, texts, images)
+    return Report(out_dir, files["report.html"], files, sweep, selection, rows, verdicts, lines,
+                  retimed=dict(retimed or {}), retime_notes=list(retime_notes))
+
+
+def write_files(out_dir: Path, texts: dict[str, str], images: dict[str, bytes]) -> dict[str, Path]:
+    """A report's texts and PNGs (``<name>.png``) into ``out_dir`` (created if absent)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     files = {}
     for name, text in texts.items():
@@ -291,8 +298,7 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
     for name, png in images.items():
         files[f"{name}.png"] = out_dir / f"{name}.png"
         files[f"{name}.png"].write_bytes(png)
-    return Report(out_dir, files["report.html"], files, sweep, selection, rows, verdicts, lines,
-                  retimed=dict(retimed or {}), retime_notes=list(retime_notes))
+    return files
 
 
 def _json_safe(value):
@@ -395,7 +401,7 @@ def log_to_parent(report: Report) -> None:
     run_id = report.sweep.run_id
     with quiet_mlflow():
         _log_files(client, run_id, report)
-    tags = [RunTag(vocab.TAG_CLAIMS, claims_mod.summary(report.claims))] if report.claims else []
+    tags = [RunTag(vocab.TAG_CLAIMS, formats.summary(report.claims))] if report.claims else []
     tags += [RunTag(f"{vocab.TAG_CLAIM}{c.number}", f"{c.verdict} {c.headline}")
              for c in report.claims]
     now = int(datetime.now(UTC).timestamp() * 1000)

@@ -15,79 +15,16 @@ import csv
 import io
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 from jobs import vocab
 from jobs.report import paper
-from jobs.report.stats import Ratio, Row, Stat, geometric_ratio, ratio_of_means
-
-DASH = "–"
-
-
-def _scale(value: float) -> tuple[float, str]:
-    magnitude = abs(value)
-    if magnitude >= 1e6:
-        return 1e6, "M"
-    if magnitude >= 1e3:
-        return 1e3, "K"
-    return 1.0, ""
-
-
-def format_quantity(value: float) -> str:
-    """``9.34M``, ``41.60K``, ``-2.16M``, ``512.00``: a reward on the table's scale."""
-    if math.isnan(value):
-        return DASH
-    factor, unit = _scale(value)
-    return f"{value / factor:.2f}{unit}"
-
-
-def format_stat(stat: Stat, kind: str = "perf", interval: bool = True) -> str:
-    """``41.60K ± 0.50K [41.38K, 41.82K]``, ``4.90M ± 0.27M [4.78M, 5.02M]``: mean ± sample
-    std, then the 95% interval of the mean (where there is one); CPU time as ``0.512 s ±
-    0.031 s`` or, under a second, ``77.2 ms ± 6.3 ms``."""
-    if stat.n == 0 or math.isnan(stat.mean):
-        return DASH
-    if kind == "cpu":
-        factor, unit = (1.0, " s") if abs(stat.mean) >= 1 else (1e-3, " ms")
-        mean = stat.mean / factor
-        digits = max(0, 2 - math.floor(math.log10(abs(mean)))) if mean else 2  # 3 significant
-
-        def show(x: float) -> str:
-            return f"{x / factor:.{digits}f}{unit}"
-    else:
-        factor, unit = _scale(stat.mean)
-
-        def show(x: float) -> str:
-            return f"{x / factor:.2f}{unit}"
-    body = show(stat.mean) if math.isnan(stat.std) else f"{show(stat.mean)} ± {show(stat.std)}"
-    if interval and not (math.isnan(stat.low) or math.isnan(stat.high)):
-        body += f" [{show(stat.low)}, {show(stat.high)}]"
-    return body
-
-
-def _ratio(x: float) -> str:
-    return DASH if math.isnan(x) else f"{x:.2f}"
-
-
-def format_ratio(ratio: Ratio | None) -> str:
-    """``1.77 [1.65, 1.90]``, the value alone where there is no interval, or a dash."""
-    if ratio is None or math.isnan(ratio.value):
-        return DASH
-    if math.isnan(ratio.low) or math.isnan(ratio.high):
-        return _ratio(ratio.value)
-    return f"{ratio.value:.2f} [{ratio.low:.2f}, {ratio.high:.2f}]"
-
-
-@dataclass(frozen=True)
-class TableLine:
-    """One row of Table 1 with the paper's row beside it (None where the paper has none)."""
-
-    row: Row
-    paper: paper.PaperRow | None
-    cpu_ratio_q: Ratio  # our CPU time over Q-learning's, paired by maze and seed
-    paper_cpu_ratio_q: float
-    fast_over_pw_total: Ratio | None = None  # a Fast row: its total over PW's at its λ, β
-    pw_over_fast_cpu: Ratio | None = None  # a PW row: its CPU time over Fast's at its λ, β
+from jobs.report.formats import (
+    DASH,  # noqa: F401 - tables.DASH, as the reports use it
+    HEADERS,
+    TableLine,
+    display_cells,
+)
+from jobs.report.stats import Ratio, Row, geometric_ratio, ratio_of_means
 
 
 def _partner(rows: Sequence[Row], row: Row, algorithm: str) -> Row | None:
@@ -116,23 +53,6 @@ def table_lines(rows: Sequence[Row]) -> list[TableLine]:
             pw_fast = geometric_ratio(row.paired(vocab.M_CPU), fast.paired(vocab.M_CPU))
         lines.append(TableLine(row, theirs, ratio, paper_ratio, fast_pw, pw_fast))
     return lines
-
-
-HEADERS = ("System", "Runs", "Final (ours)", "Final (paper)", "Total (ours)", "Total (paper)",
-           "CPU time (ours)", "CPU s (paper)", "CPU/Q (ours)", "CPU/Q (paper)",
-           "Fast/PW total (ours)", "PW/Fast CPU (ours)")
-
-
-def display_cells(line: TableLine) -> list[str]:
-    row, theirs = line.row, line.paper
-    return [
-        row.system, str(row.n_runs),
-        format_stat(row.final), paper.format_cell(theirs.final, "final") if theirs else DASH,
-        format_stat(row.total), paper.format_cell(theirs.total, "total") if theirs else DASH,
-        format_stat(row.cpu, "cpu"), paper.format_cell(theirs.time, "time") if theirs else DASH,
-        format_ratio(line.cpu_ratio_q), _ratio(line.paper_cpu_ratio_q),
-        format_ratio(line.fast_over_pw_total), format_ratio(line.pw_over_fast_cpu),
-    ]
 
 
 def markdown(lines: Sequence[TableLine], notes: Sequence[str] = ()) -> str:

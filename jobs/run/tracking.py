@@ -442,12 +442,9 @@ class Tracker:
         """Log a run's result in one batch (params, scalars, curves) and mark it FINISHED."""
         result = payload["result"]
         now = vocab.now_ms()
-        metrics = [_metric(vocab.M_FINAL, result["final_performance"], now, 0),
-                   _metric(vocab.M_TOTAL, result["total_performance"], now, 0),
-                   _metric(vocab.M_CPU, result["cpu_time_s"], now, 0),
-                   _metric(vocab.M_UPDATES_PER_STEP, result["updates_per_step"], now, 0),
-                   _metric(vocab.M_GOALS, result["goals"], now, 0),
-                   _metric(vocab.M_OPTIMUM, payload["optimum"], now, 0)]
+        metrics = [_metric(name, result[field], now, 0)
+                   for name, field in vocab.RESULT_METRICS.items()]
+        metrics.append(_metric(vocab.M_OPTIMUM, payload["optimum"], now, 0))
         metrics += curve_metrics(result, self.opts.curve_every, spec.monitor_every, now)
         worker = payload.get("worker") or {}
         tags = {vocab.TAG_WORKER: f"{worker.get('host')}:{worker.get('pid')}",
