@@ -336,12 +336,15 @@ sweep_with_a_kill() {
         wait "$pid"; echo "the sweep ended before a worker could be killed ($done_total)"; return 1
     fi
     docker kill "$victim" >/dev/null || { echo "docker kill $victim failed"; return 1; }
-    local killed_at="finished/claimed at the kill: $done_total"
+    local killed_at="killed ${victim:0:12} with ${done_total%% *} of ${done_total##* } claimed runs FINISHED"
     wait "$pid"
     status=$?
     [ "$status" -eq 0 ] || { echo "sweep exit $status: $(tail -n 2 "$WORK/sweep2.log" | tr '\n' ' ')"; return 1; }
-    py sweep "$MLFLOW" qlambda "$after_ms" "$KILL_POINTS" | sed "s/^/$killed_at; /"
-    return "${PIPESTATUS[0]}"
+    local out
+    out=$(py sweep "$MLFLOW" qlambda "$after_ms" "$KILL_POINTS")
+    status=$?
+    echo "$killed_at; $out"
+    return "$status"
 }
 check "sweep 2: docker kill of a ray-worker mid-sweep, every point recorded once" sweep_with_a_kill
 
@@ -378,8 +381,11 @@ postgres_unpublished() {
     local ports
     ports=$(published | awk '$1 == "postgres"' | wc -l)
     [ "$ports" -eq 0 ] || { echo "postgres publishes $ports ports"; return 1; }
-    py not-postgres "127.0.0.1:$MLFLOW_PORT" "127.0.0.1:$RAY_PORT" | sed 's/^/postgres publishes nothing; /'
-    return "${PIPESTATUS[0]}"
+    local out status
+    out=$(py not-postgres "127.0.0.1:$MLFLOW_PORT" "127.0.0.1:$RAY_PORT")
+    status=$?
+    echo "postgres publishes nothing; $out"
+    return "$status"
 }
 check "security: PostgreSQL reachable from no published port" postgres_unpublished
 
