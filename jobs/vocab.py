@@ -159,11 +159,15 @@ def is_http(uri: str) -> bool:
     return uri.startswith(("http://", "https://"))
 
 
+def health_url(uri: str) -> str:
+    return uri.rstrip("/") + "/health"
+
+
 def probe_health(uri: str, timeout_s: float) -> int:
     """GET <uri>/health of a tracking server: its HTTP status (200: OK). Raises OSError
     (urllib's URLError is one) if nothing answers."""
     try:
-        with urllib.request.urlopen(uri.rstrip("/") + "/health", timeout=timeout_s) as reply:
+        with urllib.request.urlopen(health_url(uri), timeout=timeout_s) as reply:
             return reply.status
     except urllib.error.HTTPError as exc:
         return exc.code

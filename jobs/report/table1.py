@@ -404,7 +404,7 @@ def log_to_parent(report: Report) -> None:
     tags = [RunTag(vocab.TAG_CLAIMS, formats.summary(report.claims))] if report.claims else []
     tags += [RunTag(f"{vocab.TAG_CLAIM}{c.number}", f"{c.verdict} {c.headline}")
              for c in report.claims]
-    now = int(datetime.now(UTC).timestamp() * 1000)
+    now = vocab.now_ms()
     metrics = [Metric(f"claim_{c.number}_{name}", value, now, 0) for c in report.claims
                for name, value in (("statistic", c.statistic), ("low", c.low), ("high", c.high))
                if math.isfinite(value)]

@@ -201,7 +201,6 @@ class Tracker:
                             f"{type(exc).__name__}: {exc}") from exc
 
     def _probe_http(self) -> None:
-        url = self.uri.rstrip("/") + "/health"
         try:
             status = vocab.probe_health(self.uri, self.opts.timeout_s)
         except OSError as exc:
@@ -209,7 +208,8 @@ class Tracker:
             raise UserError(f"tracking.uri={self.uri}: cannot reach the tracking server "
                             f"({reason})") from exc
         if status != 200:
-            raise UserError(f"tracking.uri={self.uri}: {url} answered HTTP {status} "
+            raise UserError(f"tracking.uri={self.uri}: {vocab.health_url(self.uri)} answered "
+                            f"HTTP {status} "
                             "(is this an MLflow tracking server?)")
 
     def _probe_creatable(self, directory: Path) -> None:
