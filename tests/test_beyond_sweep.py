@@ -75,12 +75,12 @@ def test_scale_preset_spans_ten_to_a_million_states():
     assert config["report"] == "scale" and config["maze"]["count"] == 1
     # expanded at small sizes (generating the 1000 x 1000 maze to validate it takes 10 s)
     sweep = load_sweep(["experiment=scale", "maze.size=[10,32]"])
-    assert len(sweep.specs) == 2 * 14
+    assert len(sweep.specs) == 2 * 14 * 3  # sizes x systems x seeds
     by_size = {}
     for spec in sweep.specs:
         by_size.setdefault(spec.maze_size, set()).add(spec.system)
         if spec.algorithm == "naive":  # its own steps, the block and window clipped to them
-            assert (spec.steps, spec.monitor_every, spec.final_window) == (5000, 5000, 5000)
+            assert (spec.steps, spec.monitor_every, spec.final_window) == (2000, 2000, 2000)
         else:
             assert spec.steps == 2_000_000 and spec.monitor_every == 10_000
     assert set(by_size) == {10, 32}
@@ -176,7 +176,8 @@ def test_a_tiny_scale_sweep_draws_ns_per_step_against_states(tmp_path, ray_local
     assert sweep_mod.main([
         "experiment=scale", "maze.size=[6,12]", "run.steps=3000", "run.monitor_every=1000",
         "run.final_window=1000", "run.steps_by_learner={naive:500}",
-        "systems.lambdas=[0.9,0.95]", "systems.betas=[0.2,0.3]", *store.overrides]) == 0
+        "systems.lambdas=[0.9,0.95]", "systems.betas=[0.2,0.3]", "seeds=[0]",
+        *store.overrides]) == 0
     reports = list((store.dir / "reports").iterdir())
     assert len(reports) == 1
     out = reports[0]

@@ -3,9 +3,10 @@ maze, ``python -m jobs.bench --scale`` as a sweep.
 
 A run's ns/step is its CPU time (``cpu_time_s``, the learning loop's, measured by the
 worker) over its steps (its ``steps`` param), ×10⁹; a system's figure at a maze size is the
-mean over that size's runs (mazes × seeds). Only runs timed by the sweep's code version on
-its host count (``jobs.report.results``), as in Table 1. |S| is size² (the core counts the
-wall fields as states too).
+median over that size's runs (mazes × seeds: experiment=scale runs 3 seeds, so that a run
+slowed by another program on the machine does not move the figure). Only runs timed by the
+sweep's code version on its host count (``jobs.report.results``), as in Table 1. |S| is
+size² (the core counts the wall fields as states too).
 
 The figure (``scale.png``): ns/step against |S|, log-log, one line per learner at λ = 0.95
 (or the λ nearest to it), and ns/step against λ at the largest maze. The table: ns/step of
@@ -74,13 +75,13 @@ def timings(points: Sequence) -> list[Timing]:
 
 
 def series(runs: Sequence[Timing]) -> dict[str, dict[int, float]]:
-    """system -> {|S|: mean ns/step}, systems in the table's order."""
+    """system -> {|S|: median ns/step}, systems in the table's order."""
     grouped: dict[str, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
     order = {}
     for t in runs:
         grouped[t.system][t.states].append(t.ns_per_step)
         order[t.system] = stats.system_sort_key(t.algorithm, t.lam, t.system)
-    return {system: {s: float(np.mean(v)) for s, v in sorted(grouped[system].items())}
+    return {system: {s: float(np.median(v)) for s, v in sorted(grouped[system].items())}
             for system in sorted(grouped, key=order.get)}
 
 
@@ -226,7 +227,8 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
     images = {"scale": figure(runs)}
     table = table_markdown(data)
     text = "\n".join([f"# {TITLE}", "", *notes, "",
-                      "ns per step (a run's CPU time over its steps; mean over its runs):", "",
+                      "ns per step (a run's CPU time over its steps; the median of its runs):",
+                      "",
                       table, "Findings (measured):", "", *findings_lines(found), ""])
     texts = {
         "scale.md": text + left_out_markdown(selection),
@@ -244,8 +246,8 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
         [line.strip() for line in table.splitlines()[0].strip("|").split("|")],
         [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:]])
     body = ('<h2 id="table">ns per step</h2>'
-            "<p class=\"muted\">A run's CPU time (the learning loop's) over its steps, mean over "
-        "the runs of a system at a maze size; |S| = size².</p>"
+                "<p class=\"muted\">A run's CPU time (the learning loop's) over its steps, the "
+            "median of the runs of a system at a maze size; |S| = size².</p>"
             f'<div class="wide">{html_table}</div><h2 id="findings">Findings (measured)</h2>'
             "<ul>" + "".join(f"<li>{page.esc(x[2:])}</li>" for x in findings_lines(found))
             + "</ul>")
