@@ -23,6 +23,7 @@ back by later reports of the sweep, so a run is re-timed once.
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import os
@@ -489,9 +490,8 @@ def report_module(config):
     """The module that builds a sweep's report, as its recorded config's ``report`` says:
     this one for ``true`` (Table 1), or ``jobs.report.<name>`` for a preset's own
     (``report: beyond | scale``: its ``build`` and ``summary_text``, without the paper's
-    claims). An old sweep without a config is Table 1's."""
-    import importlib
-
+    claims; imported by name: they build on this module). An old sweep without a config is
+    Table 1's."""
     name = config.get("report") if isinstance(config, dict) else None
     if isinstance(name, str) and name != "table1" and name in REPORTS:
         return importlib.import_module(f"jobs.report.{name}")
