@@ -9,7 +9,7 @@ defaults:
   - tracking: local      # tracking=server tracking.uri=http://host:5000
   - cluster: local       # cluster.address=auto (or ray://host:10001, host:6379, RAY_ADDRESS env)
   - _self_
-  - experiment: table1   # experiment=smoke | experiment=lambda_beta (presets, applied last)
+  - experiment: table1   # experiment=smoke | lambda_beta | beyond | scale (presets, applied last)
 
 preset: custom           # name recorded on every run (tag qlambda.preset); presets set it
 seeds: [0]               # run seeds (exploration); each seed is one run per maze x system
@@ -20,7 +20,8 @@ dry_run: false           # true: print the runs it would start and skip, start n
 max_retries: 2           # a run that raises (or whose worker dies) is retried this often, then FAILED
 max_runs: 10000          # grids larger than this need confirm=true (guards against typos like seeds=range(100000))
 confirm: false
-report: true             # call jobs.table1.report_for_sweep at the end (skipped if jobs.table1 is absent)
+report: true             # the report at the end (jobs.table1.report_for_sweep): true = Table 1's, false = none,
+                         # or a preset's own: beyond | scale (jobs/report/beyond.py, scale.py; no paper claims)
 debug: false             # true (or env QLAMBDA_DEBUG=1): show tracebacks instead of one-line errors
 
 # Hydra must not change directory or litter the cwd: jobs.sweep composes the config itself

@@ -27,6 +27,7 @@ Runs a grid of qlambda runs on Ray and records every run in MLflow. Overrides us
 syntax; the default reproduces Table 1 of the paper (experiment=table1).
 
   experiment=smoke | table1 | lambda_beta     a preset (conf/experiment/)
+  experiment=beyond | scale                    the learners beyond the paper; ns/step against |S|
   seeds=[0,1,2] maze.size=50 maze.count=5      any grid value
   systems.lambdas=[0.9,0.95] systems.betas=[0.2,0.3]
   run.steps=100000                             run length
