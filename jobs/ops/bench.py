@@ -219,8 +219,18 @@ SCALE_LEARNERS = ("q", "fast", "watkins", "pw", "naive")
 SCALE_FAST_SPREAD = 2.0
 
 
+# Sarsa(lambda) with accumulating traces diverges at Fast Q(lambda)'s betas (max|Q| 7.9e6 at
+# lambda 0.9, 5.1e6 at 0.99 on maze 0; the dense textbook Sarsa alike), and a diverged agent
+# stuck at a wall times at memory latency. The paper's rule applied to Sarsa: the lowest beta
+# whose values stay bounded on maze 0.
+SARSA_BETA = {0.5: 0.0, 0.7: 0.1, 0.9: 0.3, 0.95: 0.4, 0.99: 0.5}
+
+
 def beyond_beta(name, lam):
-    """The paper's beta for lambda; true online Sarsa(lambda) is exact with a constant alpha."""
+    """The paper's beta for lambda (Sarsa: its own, SARSA_BETA); true online Sarsa(lambda) is
+    exact with a constant alpha."""
+    if name == "sarsa" and lam in SARSA_BETA:
+        return SARSA_BETA[lam]
     return 0.0 if name == "true_online_sarsa" or lam == 0 else PAPER_BETA[lam]
 
 
