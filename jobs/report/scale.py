@@ -144,15 +144,22 @@ def findings_lines(found: Sequence[dict]) -> list[str]:
     return lines
 
 
-def table_markdown(data: Mapping[str, Mapping[int, float]]) -> str:
+def table_cells(data: Mapping[str, Mapping[int, float]]) -> tuple[list[str], list[list[str]]]:
+    """The table's header and rows: a system's ns/step at each size, and its max/min."""
     sizes = sorted({s for v in data.values() for s in v})
     head = ["System"] + [f"{int(round(math.sqrt(s)))}² = {s:,}" for s in sizes] + ["max/min"]
-    body = [head, ["---"] + ["---:"] * (len(head) - 1)]
+    rows = []
     for system, values in data.items():
         spread = _spread(values)
-        body.append([system] + [f"{values[s]:,.1f}" if s in values else tables.DASH
+        rows.append([system] + [f"{values[s]:,.1f}" if s in values else tables.DASH
                                 for s in sizes]
                     + [tables.DASH if math.isnan(spread) else f"{spread:.2f}"])
+    return head, rows
+
+
+def table_markdown(data: Mapping[str, Mapping[int, float]]) -> str:
+    head, rows = table_cells(data)
+    body = [head, ["---"] + ["---:"] * (len(head) - 1), *rows]
     return "\n".join("| " + " | ".join(row) + " |" for row in body) + "\n"
 
 
@@ -242,9 +249,7 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
                                 "experiment=scale` and `python -m jobs.table1 --parent-run "
                                 f"{sweep.run_id}`.", "", table, *findings_lines(found), ""]),
     }
-    html_table = page._table(
-        [line.strip() for line in table.splitlines()[0].strip("|").split("|")],
-        [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:]])
+    html_table = page._table(*table_cells(data))
     body = ('<h2 id="table">ns per step</h2>'
                 "<p class=\"muted\">A run's CPU time (the learning loop's) over its steps, the "
             "median of the runs of a system at a maze size; |S| = size².</p>"
