@@ -72,7 +72,7 @@ check() {
 dc() { "${COMPOSE[@]}" --project-name "$PROJECT" --project-directory "$WORK/project" \
            --file "$WORK/project/docker-compose.yml" --env-file "$WORK/project/.env" "$@"; }
 
-py() { "$PYTHON" "$REPO/deploy/e2e/check_stack.py" "$@"; }
+py() { "$PYTHON" "$WORK/project/deploy/e2e/check_stack.py" "$@"; }
 
 teardown() {
     local t0 left
@@ -201,13 +201,13 @@ wheelhouse() {  # the image's wheels, built on this host (the containers reach n
     local deps key dir
     "$PYTHON" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' \
         || { echo "$PYTHON is not Python 3.11, the image's"; return 1; }
-    deps=$("$PYTHON" -c "import tomllib; print('\n'.join(tomllib.load(open('$REPO/pyproject.toml', 'rb'))['project']['dependencies']))") || return 1
-    key=$( (printf '%s\n' "$deps"; cat "$REPO/constraints.txt") | sha256sum | cut -c1-16)
+    deps=$("$PYTHON" -c "import tomllib; print('\n'.join(tomllib.load(open('$WORK/project/pyproject.toml', 'rb'))['project']['dependencies']))") || return 1
+    key=$( (printf '%s\n' "$deps"; cat "$WORK/project/constraints.txt") | sha256sum | cut -c1-16)
     dir="$CACHE/wheelhouse-$key"
     if [ ! -f "$dir/.complete" ]; then
         rm -rf "$dir" && mkdir -p "$dir"
         printf '%s\n' "$deps" > "$dir/requirements.txt"
-        "$PYTHON" -m pip wheel -q -c "$REPO/constraints.txt" -r "$dir/requirements.txt" \
+        "$PYTHON" -m pip wheel -q -c "$WORK/project/constraints.txt" -r "$dir/requirements.txt" \
             psycopg2-binary 'setuptools>=68' -w "$dir" >"$WORK/wheels.log" 2>&1 \
             || { tail -n 3 "$WORK/wheels.log"; return 1; }
         touch "$dir/.complete"
