@@ -109,8 +109,8 @@ def _main(argv: list[str]) -> int:
         config["debug"] = True
     sweep = parse_sweep(config)
     # The run and report wings are imported once the config is valid: --help, --cfg and bad
-    # input answer in 0.7 s instead of 4 s (python -X importtime: mlflow 1.6 s, scipy.stats
-    # 1.1 s, matplotlib 0.9 s, ray 0.4 s).
+    # input answer in about 1 s, without the wings' 4 s of imports (python -X importtime:
+    # mlflow 1.6 s, scipy.stats 1.1 s, matplotlib 0.9 s, ray 0.4 s).
     from jobs.run.sweep import run_sweep
 
     return run_sweep(sweep, then=report_step)

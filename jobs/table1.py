@@ -58,8 +58,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def _main(argv: list[str]) -> int:
     args = parse_args(argv)
     # The report wing is imported once the arguments parse: --help and a bad flag answer in
-    # 0.5 s instead of 4 s (python -X importtime: mlflow 1.6 s, scipy.stats 1.1 s,
-    # matplotlib 0.9 s).
+    # about 1 s, without the wing's 3.6 s of imports (python -X importtime: mlflow 1.6 s,
+    # scipy.stats 1.1 s, matplotlib 0.9 s).
     from mlflow.exceptions import MlflowException
 
     from jobs.report import table1
