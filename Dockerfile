@@ -54,12 +54,13 @@ RUN if ls /tmp/wheelhouse/*.whl >/dev/null 2>&1; then \
 FROM system
 COPY --from=dependencies /opt/venv /opt/venv
 # What the services run, and nothing else (not deploy/wheelhouse/: its wheels would stay in
-# a layer of the image).
+# a layer of the image; not the host-side tools such as deploy/compose-e2e.sh).
 COPY pyproject.toml constraints.txt README.md ./
 COPY conf/ conf/
 COPY qlambda/ qlambda/
 COPY jobs/ jobs/
-COPY deploy/*.sh deploy/*.py deploy/crontab deploy/
+COPY deploy/submit.sh deploy/nightly-cron.sh deploy/nightly-job.sh deploy/healthcheck.py \
+     deploy/crontab deploy/
 # Every dependency is installed already: this installs qlambda alone, with no index needed.
 RUN pip install -c constraints.txt . --no-build-isolation \
  && rm -rf build \

@@ -358,7 +358,7 @@ nightly_by_hand() {
     py nightly "$MLFLOW" "$after_ms"
 }
 check "nightly by hand: docker-compose exec nightly /app/deploy/nightly-job.sh" nightly_by_hand
-check "experiments open on their runs (mlflow.experimentKind)" \
+check "experiments tagged mlflow.experimentKind=custom_model_development" \
     py experiment-kind "$MLFLOW" qlambda qlambda-nightly
 
 # --- security -------------------------------------------------------------------------------
