@@ -24,7 +24,7 @@ from jobs.run.config import compose_config, load_sweep, resolve
 BEYOND_SYSTEMS = {"Q-learning": ("q", 0.0, 0.0), "PW Q(0.95)": ("pw", 0.95, 0.3),
                   "Fast Q(0.95)": ("fast", 0.95, 0.3),
                   "Fast Watkins Q(0.95)": ("watkins", 0.95, 0.3),
-                  "Fast Sarsa(0.95)": ("sarsa", 0.95, 0.3),
+                  "Fast Sarsa(0.95)": ("sarsa", 0.95, 0.4),
                   "True online Sarsa(0.95)": ("true_online_sarsa", 0.95, 0.0)}
 # a few seconds: 5 mazes (the fewest an interval is computed on) of 10x10, 4,000 steps
 TINY = ["maze.size=10", "maze.count=5", "run.steps=4000", "run.monitor_every=500",
