@@ -9,6 +9,7 @@ imports MLflow, Ray or Hydra: every wing may import this module.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 import urllib.error
@@ -68,10 +69,31 @@ HEARTBEAT_S = 30.0  # how often a driver renews its heartbeat (one tag write)
 LEASE_S = 180.0  # a lease whose driver gave no sign of life for this long is abandoned
 TAG_GIT_COMMIT = "mlflow.source.git.commit"
 TAG_PARENT = "mlflow.parentRunId"
-# MLflow 3's UI opens an untagged experiment in its GenAI view ("Send your first trace"),
-# its runs behind a toggle; this kind opens it on the runs table.
+# MLflow 3's UI opens an experiment in its GenAI view ("Send your first trace"), the runs
+# behind a toggle. The kind says what the experiment is; MLflow 3.18's UI does not read it
+# (it follows the URL's workflowType, else the browser's last choice), so the links the
+# commands print carry workflowType=machine_learning (ui_runs_url).
 TAG_EXPERIMENT_KIND = "mlflow.experimentKind"
 EXPERIMENT_KIND = "custom_model_development"
+# A saved view of the runs table (MLflow 3.18 has no per-experiment default columns; a view
+# is an experiment tag, listed under "Views" and opened by the link ui_runs_url prints).
+RUNS_VIEW = "qlambda-grid"
+TAG_RUNS_VIEW = f"mlflow.sharedViewState.{RUNS_VIEW}"
+RUNS_VIEW_COLUMNS = ("tags.`qlambda.system`", "params.`lam`", "params.`beta`",
+                     "params.`maze_index`", "params.`seed`", "metrics.`final_performance`",
+                     "metrics.`total_performance`", "metrics.`cpu_time_s`")
+
+
+def runs_view_tag(created_ms: int) -> str:
+    """The saved view's tag value: the runs table with the grid's columns."""
+    state = json.dumps({"selectedColumns": list(RUNS_VIEW_COLUMNS)})
+    return json.dumps({"name": "qlambda grid", "createdAt": created_ms, "state": state})
+
+
+def ui_runs_url(base: str, experiment_id: str) -> str:
+    """The MLflow UI's runs table of an experiment, in the saved view, not the GenAI view."""
+    return (f"{base.rstrip('/')}/#/experiments/{experiment_id}/runs"
+            f"?workflowType=machine_learning&viewStateShareKey={RUNS_VIEW}")
 
 # --- artifacts -----------------------------------------------------------------------------
 A_RUNS = "runs.json"  # parent: every grid point (key, system, maze, seed) and the run holding it

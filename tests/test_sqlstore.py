@@ -5,6 +5,7 @@ MLflow upgrade changes what a run is made of, these tests fail first."""
 
 from __future__ import annotations
 
+import json
 import math
 import sqlite3
 
@@ -199,3 +200,8 @@ def test_experiment_opens_on_runs_in_mlflow_ui(tmp_store):
     tags = tracker.client.get_experiment(exp_id).tags
     assert tags.get("mlflow.experimentKind") == "custom_model_development", \
         "an existing experiment without the kind is tagged when a sweep opens it"
+    view = json.loads(tags["mlflow.sharedViewState.qlambda-grid"])
+    columns = json.loads(view["state"])["selectedColumns"]
+    assert "tags.`qlambda.system`" in columns and "metrics.`total_performance`" in columns, view
+    assert vocab.ui_runs_url("http://127.0.0.1:5000", exp_id).endswith(
+        f"#/experiments/{exp_id}/runs?workflowType=machine_learning&viewStateShareKey=qlambda-grid")

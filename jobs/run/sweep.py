@@ -305,6 +305,9 @@ def _summary(sweep, the_plan, outcome, tracker, parent_id, started, out) -> None
     if outcome.signal:
         print("interrupted: run the same command again to resume", file=out)
     if tracker.is_local_sqlite:
-        print(f"browse: mlflow ui --backend-store-uri {tracker.uri}", file=out)
+        print(f"browse: mlflow ui --backend-store-uri {tracker.uri}, then "
+              f"{vocab.ui_runs_url('http://127.0.0.1:5000', tracker.experiment_id)}", file=out)
+    elif tracker.uri.startswith(("http://", "https://")):
+        print(f"browse: {vocab.ui_runs_url(tracker.uri, tracker.experiment_id)}", file=out)
 
 

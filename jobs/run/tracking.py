@@ -228,15 +228,24 @@ class Tracker:
                             "restore it (mlflow experiments restore) or set tracking.experiment")
         if exp is not None:
             self.experiment_id = exp.experiment_id
-            if create and exp.tags.get(vocab.TAG_EXPERIMENT_KIND) != vocab.EXPERIMENT_KIND:
-                self._write("tag experiment", self.client.set_experiment_tag,
-                            self.experiment_id, vocab.TAG_EXPERIMENT_KIND, vocab.EXPERIMENT_KIND)
+            if create:
+                for key, value in self._ui_tags().items():
+                    if key not in exp.tags or key == vocab.TAG_EXPERIMENT_KIND \
+                            and exp.tags[key] != value:
+                        self._write("tag experiment", self.client.set_experiment_tag,
+                                    self.experiment_id, key, value)
         elif create:
             self.experiment_id = self._write(
                 "create experiment", self.client.create_experiment, self.experiment_name,
-                artifact_location=self.artifact_location,
-                tags={vocab.TAG_EXPERIMENT_KIND: vocab.EXPERIMENT_KIND})
+                artifact_location=self.artifact_location, tags=self._ui_tags())
         return self.experiment_id
+
+    @staticmethod
+    def _ui_tags() -> dict[str, str]:
+        """What MLflow's UI reads from an experiment: its kind, the grid's runs view (a view
+        a user changed is kept: only a missing one is written)."""
+        return {vocab.TAG_EXPERIMENT_KIND: vocab.EXPERIMENT_KIND,
+                vocab.TAG_RUNS_VIEW: vocab.runs_view_tag(vocab.now_ms())}
 
     def ensure_experiment(self) -> str:
         """Create store and experiment (only the driver does: several processes creating a
