@@ -98,7 +98,10 @@ RUNS_QUERY = "workflowType=machine_learning"
 
 
 def runs_page_url(uri: str, experiment_id: str) -> str:
-    return f"{uri}/#/experiments/{experiment_id}/runs?{RUNS_QUERY}"
+    """The link the sweep prints: the runs table in the grid's saved view (jobs.vocab)."""
+    from jobs import vocab
+
+    return vocab.ui_runs_url(uri, experiment_id)
 
 
 def metric_page_url(uri: str, experiment_id: str, run_id: str) -> str:
@@ -124,7 +127,11 @@ def open_runs_page(driver, uri: str, sweep: Sweep, timeout: float = 60) -> dict[
         except AssertionError:
             pass  # the caller says which are missing
     text = visible_text(driver)
-    return {name: name in text for name in [sweep.parent_name, *names]}
+    shown = {name: name in text for name in [sweep.parent_name, *names]}
+    # the saved view's columns (jobs.vocab.RUNS_VIEW_COLUMNS) as headers; ag-grid draws only
+    # the columns in sight, so the first few are checked
+    headers = " ".join(h.text for h in driver.find_elements(By.CSS_SELECTOR, ".ag-header-cell"))
+    return shown | {f"column {c}": c in headers for c in ("total_performance", "beta", "lam")}
 
 
 def open_metric_page(driver, uri: str, sweep: Sweep, run_id: str,
@@ -162,9 +169,9 @@ def main(argv: list[str]) -> int:
             driver = browser(root / "chromium")
             try:
                 shown = open_runs_page(driver, server.uri, sweep)
-                assert all(shown.values()), f"runs not drawn: {shown}"
                 time.sleep(1)  # let the table settle before the picture
-                driver.save_screenshot(str(out_dir / "mlflow-runs.png"))
+                driver.save_screenshot(str(out_dir / "mlflow-runs.png"))  # also to see a miss
+                assert all(shown.values()), f"not drawn on the runs page: {shown}"
                 child = next(iter(sweep.children))
                 points = open_metric_page(driver, server.uri, sweep, child)
                 time.sleep(1)
