@@ -76,8 +76,8 @@ def test_dead_worker_is_replaced_and_its_run_redone(tmp_store):
 
 
 # --- interruption, through the real command line -------------------------------------------------
-LONG = ["experiment=smoke", "report=false", "maze.count=4", "seeds=[0,1]", "run.steps=5000000",
-        "run.monitor_every=100000", "run.final_window=10000"]  # 24 runs of ~0.1-1 s
+LONG = ["experiment=smoke", "report=false", "maze.count=4", "seeds=[0,1]", "run.steps=2000000",
+        "run.monitor_every=100000", "run.final_window=10000"]  # 24 runs of ~0.05-0.4 s
 
 
 def interrupt(args: list[str], cwd, uri: str, how: str, after: int) -> tuple[str, str, int]:
