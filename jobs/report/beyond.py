@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from jobs import vocab
-from jobs.report import figure2, figures, page, paper, stats, table1, tables
+from jobs.report import figure2, figures, formats, page, paper, stats, table1, tables
 
 KIND = "beyond"
 CLAIMS_NOTE = ("The paper's claims are not tested for this preset: they compare Table 1's "
@@ -95,7 +95,7 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
                      + left_out_markdown(selection),
         "beyond.csv": tables.to_csv(lines, notes),
         "beyond.tex": tables.latex(lines, " ".join(notes)),
-        "beyond.json": json.dumps(table1._json_safe({
+        "beyond.json": json.dumps(formats.json_safe({
             "parent_run_id": sweep.run_id, "report": KIND, "partial": selection.partial,
             "status": notes[1], "claims": CLAIMS_NOTE, "confidence": stats.CONFIDENCE,
             "table": tables.records(lines), "left_out": table1.left_out_lines(selection),

@@ -31,7 +31,7 @@ claim that FAILs on our data is reported as failing, never re-tuned.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, replace
 
 import numpy as np
@@ -49,6 +49,7 @@ from jobs.report.formats import (
     Part,
     format_quantity,
     interval_text,
+    json_safe,
 )
 from jobs.report.paper import load_table
 from jobs.report.stats import (
@@ -449,15 +450,6 @@ def check_claims(rows: Sequence[Row]) -> list[Claim]:
 
 def as_record(claim: Claim) -> dict:
     """A claim as plain JSON-able data (NaN and infinities as None)."""
-    def clean(value):
-        if isinstance(value, float) and not math.isfinite(value):
-            return None
-        if isinstance(value, Mapping):
-            return {k: clean(v) for k, v in value.items()}
-        if isinstance(value, (list, tuple)):
-            return [clean(v) for v in value]
-        return value
-
-    record = clean(asdict(claim))
+    record = json_safe(asdict(claim))
     record["interval"] = claim.headline
     return record

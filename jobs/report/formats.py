@@ -7,11 +7,23 @@ module of the report, the HTML page included, may use it.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from jobs.report import paper
+
+
+def json_safe(value):
+    """Plain data with NaN and infinities as None (JSON has neither), through mappings,
+    lists and tuples."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Mapping):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
 
 if TYPE_CHECKING:  # the types of a table line's numbers (jobs.report.stats makes them)
     from jobs.report.stats import Ratio, Row, Stat

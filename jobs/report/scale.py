@@ -31,7 +31,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from jobs import vocab
-from jobs.report import figures, page, stats, table1, tables
+from jobs.report import figures, formats, page, stats, table1, tables
 from jobs.report.beyond import html_page, left_out_markdown, notes_for
 from qlambda.learners import REGISTRY
 
@@ -240,7 +240,7 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
     texts = {
         "scale.md": text + left_out_markdown(selection),
         "scale.csv": to_csv(runs),
-        "scale.json": json.dumps(table1._json_safe({
+        "scale.json": json.dumps(formats.json_safe({
             "parent_run_id": sweep.run_id, "report": KIND, "partial": selection.partial,
             "status": notes[1], "ns_per_step": {s: {str(k): v for k, v in values.items()}
                                                 for s, values in data.items()},

@@ -260,7 +260,7 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
         "table1.tex": tables.latex(lines, " ".join(notes)),
         "claims.md": claims_markdown(verdicts),
         "readme.md": readme_markdown(sweep, notes, lines, verdicts),
-        "claims.json": json.dumps(_json_safe({
+        "claims.json": json.dumps(formats.json_safe({
             "parent_run_id": sweep.run_id, "partial": selection.partial,
             "status": notes[1], "summary": formats.summary(verdicts),
             "confidence": stats.CONFIDENCE,
@@ -300,17 +300,6 @@ def write_files(out_dir: Path, texts: dict[str, str], images: dict[str, bytes]) 
         files[f"{name}.png"] = out_dir / f"{name}.png"
         files[f"{name}.png"].write_bytes(png)
     return files
-
-
-def _json_safe(value):
-    """NaN and infinities as None (JSON has neither)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 # --- re-timing the runs another code version or host timed -------------------------------
