@@ -6,14 +6,17 @@ directory, and prints the wall time of the whole command and where it went, from
 numbers the sweep records on its parent run. Target: under 3 minutes on a 2-core laptop.
 Run it on a quiet machine; ``--keep DIR`` keeps the store for a look in the MLflow UI.
 
-It also reports the parallel efficiency of the run phase (target: at least 0.9):
+It also reports the parallel efficiency (target: at least 0.9), of the run phase and of the
+whole command:
 
     efficiency = sum of the runs' CPU seconds / (workers x wall seconds of the run phase)
+    whole-command efficiency = the same sum / (workers x wall seconds of the command)
 
 where a run's CPU seconds are its own thread-CPU time (the learning loop; what Table 1
 reports), and the run phase lasts from the first run handed to an actor until the last
 result is recorded in MLflow: Ray's start, the kernels' warm-up, the imports and the
-Table 1 report are outside it. 1.0 is every worker computing a run all the time; what is
+Table 1 report are outside it (and inside the whole command's). 1.0 is every worker
+computing a run all the time; what is
 missing went to the driver (dispatching, MLflow writes: its CPU is shown), Ray's own
 processes, per-run overhead in the actors (mazes, results), other programs on the machine,
 and idle workers at the end.
@@ -114,6 +117,11 @@ def bench(args: argparse.Namespace, workdir: Path) -> int:
         print(f"bench: parallel efficiency = run CPU / (workers x run phase) = {runs:.1f} / "
               f"({params.get('workers', '?')} x {phase:.1f}) = {efficiency:.3f} (target "
               f">= 0.9: {'MET' if efficiency >= 0.9 else 'MISSED'})")
+        whole = runs / (int(params.get("workers", 0) or 1) * wall)
+        print(f"bench: whole-command efficiency = run CPU / (workers x command wall) = "
+              f"{runs:.1f} / ({params.get('workers', '?')} x {wall:.1f}) = {whole:.3f} "
+              f"(target >= 0.9: {'MET' if whole >= 0.9 else 'MISSED'}; the rest of the "
+              f"command, {wall - phase:.1f} s, is not parallel)")
     print(f"bench: wall time target < 180 s: {'MET' if wall < 180 else 'MISSED'}")
     return 0
 

@@ -11,10 +11,10 @@ sweep's last step, the report. The order of events is the contract:
 4. on a local Ray, compile the kernels of the sweep's learners here, once, before any actor
    starts (they load them from the kernel cache; a kernel that does not compile stops here,
    exit 3); join or start Ray (a cluster that does not answer stops here; a local Ray that
-   fails to start or dies is started once more), start the actors, create store and
-   experiment while they warm up, and only once one is warm create the parent run;
-5. run, record, then ``then(Recorded)`` (the entry module's report), exit 0 / 1 (runs
-   failed) / 130, 143.
+   fails to start or dies is started once more) while a thread creates store and
+   experiment, start the actors, and only once one is warm create the parent run;
+5. run, record, then ``then(Recorded)`` (the entry module's report, while Ray shuts down
+   in the background), exit 0 / 1 (runs failed) / 130, 143.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import contextlib
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -79,41 +80,30 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
         # (actors on a cluster warm up themselves, one compiling per node)
         compile_s = compile_kernels(learners)
     cluster = RayCluster(sweep.cluster) if the_plan.todo else None
-    with cluster or contextlib.nullcontext():
-        workers = Workers(cluster, lambda: _start_pool(sweep, cluster, worker_cls, learners),
-                          sweep.cluster.start_timeout_s) if cluster else None
-        # the actors start (a process each, then their kernels) in their own processes
-        # meanwhile: opening a fresh store (importing MLflow, creating its tables) takes as long
-        tracker.ensure_experiment()
-        try:  # the wait for a warm actor that is left (no longer overlapped)
-            pool = workers.wait_first_ready() if workers else None
-        except BaseException:
-            workers.pool.shutdown()  # not kept warm: its actors could not start or warm up
-            raise
-        prov = provenance.provenance()
-        parent_id = tracker.start_parent(
-            name=f"{sweep.preset} {sweep.sweep_id[:8]}", tags=parent_tags(sweep, prov),
-            params=parent_params(sweep, the_plan, tracker, pool),
-            artifacts={vocab.A_CONFIG: config_yaml(sweep.config), vocab.A_PROVENANCE: prov})
-        result.update(parent_run_id=parent_id, tracking_uri=tracker.uri,
-                      experiment=tracker.experiment_name)
-        try:
-            outcome = _execute(sweep, the_plan, tracker, parent_id, workers, prov)
-        except BaseException as exc:
-            _end_failed_parent(tracker, parent_id, exc)
-            raise
-        finally:
-            if workers is not None:
-                workers.pool.release()
-        runs = {spec.key: {"run_id": run_id, "status": "FINISHED", "skipped": True}
-                for spec, run_id in the_plan.skip} | outcome.runs
-        status = ("KILLED" if outcome.signal else "FAILED" if outcome.failed else "FINISHED")
-        tracker.close_orphans(parent_id)
-        tracker.log_artifact(parent_id, vocab.A_RUNS, _runs_listing(sweep, runs))
-        tracker.end_parent(parent_id, status, parent_metrics(
-            the_plan, outcome, started, cluster, tracker, workers and workers.pool, compile_s))
+    try:
+        code = _run_and_report(sweep, the_plan, tracker, cluster, worker_cls, learners,
+                               compile_s, started, result, then, out)
+    finally:
+        if cluster is not None:
+            cluster.wait_stopped()
+    return code
+
+
+def _run_and_report(sweep, the_plan, tracker, cluster, worker_cls, learners, compile_s,
+                    started, result, then, out) -> int:
+    # A local Ray's start is mostly waiting for its processes: a fresh store (importing
+    # MLflow's tables: about 3 CPU-s) is made meanwhile, in a thread. A cluster is joined
+    # first: one that does not answer leaves no store behind.
+    with ThreadPoolExecutor(1, thread_name_prefix="store") as side:
+        overlap = cluster is not None and sweep.cluster.is_local
+        store_ready = side.submit(tracker.ensure_experiment) if overlap else None
+        with cluster or contextlib.nullcontext():
+            store_ready = store_ready or side.submit(tracker.ensure_experiment)
+            pool, workers = _start_workers(sweep, cluster, worker_cls, learners, store_ready)
+            outcome, parent_id = _record_runs(sweep, the_plan, tracker, cluster, workers,
+                                              pool, compile_s, started, result)
     result["outcome"] = outcome
-    if then is not None:
+    if then is not None:  # Ray shuts down meanwhile (RayCluster.__exit__)
         then(Recorded(sweep, tracker.uri, tracker.experiment_name, parent_id,
                       tracker.store_dir, out))
     _summary(sweep, the_plan, outcome, tracker, parent_id, started, out)
@@ -122,6 +112,50 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
     if outcome.failed:
         raise RunsFailed(outcome.failed)
     return 0
+
+
+def _start_workers(sweep, cluster, worker_cls, learners, store_ready):
+    """The actors started and one of them warm (the pool and its Workers; None, None with
+    nothing to run), once ``store_ready`` (the store and experiment) is done."""
+    workers = Workers(cluster, lambda: _start_pool(sweep, cluster, worker_cls, learners),
+                      sweep.cluster.start_timeout_s) if cluster else None
+    try:
+        store_ready.result()
+        # the wait for a warm actor that is left
+        return (workers.wait_first_ready() if workers else None), workers
+    except BaseException:
+        if workers is not None:
+            workers.pool.shutdown()  # not kept warm: its actors could not start or warm up
+        raise
+
+
+def _record_runs(sweep, the_plan, tracker, cluster, workers, pool, compile_s, started,
+                 result):
+    """The parent run, the runs run and recorded under it, the parent ended: (Outcome, its
+    run id)."""
+    prov = provenance.provenance()
+    parent_id = tracker.start_parent(
+        name=f"{sweep.preset} {sweep.sweep_id[:8]}", tags=parent_tags(sweep, prov),
+        params=parent_params(sweep, the_plan, tracker, pool),
+        artifacts={vocab.A_CONFIG: config_yaml(sweep.config), vocab.A_PROVENANCE: prov})
+    result.update(parent_run_id=parent_id, tracking_uri=tracker.uri,
+                  experiment=tracker.experiment_name)
+    try:
+        outcome = _execute(sweep, the_plan, tracker, parent_id, workers, prov)
+    except BaseException as exc:
+        _end_failed_parent(tracker, parent_id, exc)
+        raise
+    finally:
+        if workers is not None:
+            workers.pool.release()
+    runs = {spec.key: {"run_id": run_id, "status": "FINISHED", "skipped": True}
+            for spec, run_id in the_plan.skip} | outcome.runs
+    status = ("KILLED" if outcome.signal else "FAILED" if outcome.failed else "FINISHED")
+    tracker.close_orphans(parent_id)
+    tracker.log_artifact(parent_id, vocab.A_RUNS, _runs_listing(sweep, runs))
+    tracker.end_parent(parent_id, status, parent_metrics(
+        the_plan, outcome, started, cluster, tracker, workers and workers.pool, compile_s))
+    return outcome, parent_id
 
 
 def compile_kernels(learners, stream=None) -> float:
