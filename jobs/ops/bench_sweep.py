@@ -117,6 +117,12 @@ def bench(args: argparse.Namespace, workdir: Path) -> int:
         print(f"bench: parallel efficiency = run CPU / (workers x run phase) = {runs:.1f} / "
               f"({params.get('workers', '?')} x {phase:.1f}) = {efficiency:.3f} (target "
               f">= 0.9: {'MET' if efficiency >= 0.9 else 'MISSED'})")
+        before = n.get("run_phase_start_s", float("nan"))
+        print(f"bench: outside the run phase, {wall - phase:.1f} s: from the sweep's start to "
+              f"the first run {before:.1f} s (kernels {n.get('kernels_compile_s', 0):.1f}, "
+              f"Ray start {n.get('ray_start_s', 0):.1f}, the store and the actors' warm-up "
+              f"meanwhile), and {wall - phase - before:.1f} s before and after the sweep "
+              f"(Python, imports, the config; the Table 1 report, Ray's shutdown, exit)")
         whole = runs / (int(params.get("workers", 0) or 1) * wall)
         print(f"bench: whole-command efficiency = run CPU / (workers x command wall) = "
               f"{runs:.1f} / ({params.get('workers', '?')} x {wall:.1f}) = {whole:.3f} "

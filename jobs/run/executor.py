@@ -216,9 +216,9 @@ class RayCluster:
 def lean_local_ray(dashboard: bool) -> dict[str, Any]:
     """A private local Ray's _system_config: no idle task workers started ahead (the runs go
     to actors, each a process of its own; two idle workers cost about 1 CPU-s to start and
-    0.5 CPU-s a minute), and, without the dashboard to show them, no metrics collected (its
-    agent's share of the 1.7 CPU-s a minute an idle local Ray takes). Measured idle: 1.7
-    CPU-s per 30 s with Ray's defaults, 0.9 with these."""
+    0.5 CPU-s a minute), and, without the dashboard to show them, no metrics collected.
+    An idle local Ray, measured here: 1.2-1.7 CPU-s per 30 s in 9 processes with Ray's
+    defaults, 0.9 in 7 with these."""
     config: dict[str, Any] = {"enable_worker_prestart": False,
                               "prestart_worker_first_driver": False}
     if not dashboard:
@@ -577,6 +577,7 @@ class Outcome:
     worker_deaths: int = 0
     cpu_seconds: float = 0.0
     run_phase_s: float = 0.0  # from the first run handed to an actor to the last recorded
+    run_phase_began: float = math.nan  # its start, a time.perf_counter() (NaN: none)
     driver_cpu_s: float = 0.0  # the driver's own CPU seconds over the run phase
     machine_cpu_s: float = 0.0  # CPU seconds the whole machine was busy in it (NaN: no /proc)
     actors_cpu_s: float = 0.0  # of which the local actors' processes (runs and around them)
@@ -912,6 +913,7 @@ class RunPhase:
         if self.started is None:
             return
         wall, cpu, machine, before = self.started
+        out.run_phase_began = wall
         out.run_phase_s = time.perf_counter() - wall
         out.driver_cpu_s = time.process_time() - cpu
         out.machine_cpu_s = machine_busy_s() - machine

@@ -293,6 +293,8 @@ def parent_metrics(the_plan: Plan, outcome, started: float, cluster, tracker,
             "workers_warm_s": getattr(pool, "warm_seconds", 0.0),
             "kernels_compile_s": compile_s,
             "run_phase_s": outcome.run_phase_s, "driver_cpu_s": outcome.driver_cpu_s,
+            "run_phase_start_s": (outcome.run_phase_began - started
+                                  if outcome.run_phase_s else 0.0),
             "machine_cpu_s": outcome.machine_cpu_s, "actors_cpu_s": outcome.actors_cpu_s,
             "ray_cpu_s": outcome.ray_cpu_s,
             "ray_restarts": cluster.restarts if cluster else 0,
