@@ -33,9 +33,10 @@ epoch (its A times g_e = 0) when it is next updated. Each SAP keeps its own rate
 rule: a trace's share of an error is taken at the rate of the SAP's latest occurrence).
 
 The Q array holds, after prepare(s), s's current values (for the selection of an action);
-the update reads what it needs from B and A itself, so it does not depend on which states
-were prepared, and prepare counts no update: the update counts the |A| reads of s_{t+1}
-the selection of a_{t+1} needs, so the step API, replay and the whole-run loop count alike.
+the update reads what it needs from B and A itself (Watkins' step: from Q where prepare left
+s_{t+1}'s values, the same bits), so it does not depend on which states were prepared, and
+prepare counts no update: the update counts the |A| reads of s_{t+1} the selection of a_{t+1}
+needs, so the step API, replay and the whole-run loop count alike.
 """
 
 import numpy as np
@@ -79,7 +80,8 @@ def new_state(n_states, n_actions, **params):
     return Q, F, I, H, np.append(G, 0.0), np.append(C, np.array([-1, -1], dtype=np.int64))
 
 
-# settle is fast.py's: these learners leave C_SYNCED at -1, so it evaluates every state
+# settle is fast.py's: Sarsa and true online leave C_SYNCED at -1, so it evaluates every
+# state; Watkins' prepare sets it, and its update clears it (watkins.py)
 
 
 @inlined
