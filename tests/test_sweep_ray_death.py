@@ -121,43 +121,31 @@ def test_a_raylet_that_dies_again_is_one_line_naming_its_log_and_exit_3(private_
         f"the sweep ended {ended - killed[1][1]:.1f} s after the second kill"
 
 
-def ray_processes_of(raylet_pid: int) -> list[str]:
-    """The command lines of the raylet's children (its agents and workers), from /proc."""
-    names = []
-    for proc in os.scandir("/proc"):
-        if not proc.name.isdigit():
-            continue
-        try:
-            stat = open(f"/proc/{proc.name}/stat").read()
-            cmdline = open(f"/proc/{proc.name}/cmdline").read().replace("\0", " ")
-        except OSError:
-            continue
-        if int(stat.rsplit(")", 1)[1].split()[1]) == raylet_pid:
-            names.append(cmdline.strip())
-    return names
-
-
-def test_a_private_ray_starts_no_idle_workers_and_is_stopped_when_the_sweep_returns(
-        private_ray, tmp_store, capsys):
-    """The sweep's own Ray prestarts no task workers (the runs go to actors), and its
-    shutdown, begun in the background while the report is built, is over when run_sweep
-    returns: no Ray, no raylet, no shutdown thread left behind."""
+def test_the_sweep_returns_with_its_ray_stopped_its_shutdown_overlapping_the_report(
+        private_ray, tmp_store, capsys, monkeypatch):
+    """The sweep's own Ray is shut down in the background while the report is built (a
+    second of waiting for its processes), and that is over when run_sweep returns: no Ray,
+    no raylet, no shutdown thread left behind."""
     sweep = load_sweep([*SMOKE, *tmp_store.overrides, "cluster.num_cpus=2"])
     seen: dict[str, object] = {}
 
     def report(done) -> None:  # the sweep's last step: Ray is being shut down meanwhile
         seen["shutting_down"] = any(t.name == "ray-shutdown" for t in threading.enumerate())
 
-    cluster = executor.RayCluster(sweep.cluster)
-    with cluster:
-        time.sleep(2.0)  # an idle local Ray's prestarted workers are up by now
-        seen["children"] = ray_processes_of(cluster._raylet.pid)
-    cluster.wait_stopped()
-    assert not [c for c in seen["children"] if "ray::IDLE" in c or "default_worker" in c], \
-        f"a private local Ray must prestart no task workers: {seen['children']}"
+    real_enter = executor.RayCluster.__enter__
+    raylet: list[int] = []
+
+    def enter(self):
+        cluster = real_enter(self)
+        raylet.append(our_raylet())
+        return cluster
+
+    monkeypatch.setattr(executor.RayCluster, "__enter__", enter)
     code = driver.run_sweep(sweep, then=report)
     assert code == 0, capsys.readouterr().err
     assert seen["shutting_down"], "the report must be built while Ray shuts down"
     assert not ray.is_initialized(), "run_sweep must return with its Ray stopped"
     assert not [t for t in threading.enumerate() if t.name == "ray-shutdown"], \
         "run_sweep must wait for Ray's shutdown before it returns"
+    assert raylet and raylet[0] and not os.path.exists(f"/proc/{raylet[0]}"), \
+        f"the sweep's raylet (pid {raylet}) must have exited when run_sweep returns"

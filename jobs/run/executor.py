@@ -214,11 +214,11 @@ class RayCluster:
 
 
 def lean_local_ray(dashboard: bool) -> dict[str, Any]:
-    """A private local Ray's _system_config: no idle task workers started ahead (the runs go
-    to actors, each a process of its own; two idle workers cost about 1 CPU-s to start and
-    0.5 CPU-s a minute), and, without the dashboard to show them, no metrics collected.
-    An idle local Ray, measured here: 1.2-1.7 CPU-s per 30 s in 9 processes with Ray's
-    defaults, 0.9 in 7 with these."""
+    """A private local Ray's _system_config: no task workers started ahead (the sweep's
+    actors then start as processes of their own: ray.init 3.9-4.0 s instead of 4.5-4.6, the
+    two actors ready 0.9 s after it instead of 0.3-0.5, about the same in all), and, without
+    the dashboard to show them, no metrics collected. Measured here with two idle actors:
+    0.86-1.02 CPU-s per 20 s in Ray's processes, against 1.0-1.2 with Ray's defaults."""
     config: dict[str, Any] = {"enable_worker_prestart": False,
                               "prestart_worker_first_driver": False}
     if not dashboard:
