@@ -11,8 +11,9 @@ sweep's last step, the report. The order of events is the contract:
 4. on a local Ray, compile the kernels of the sweep's learners here, once, before any actor
    starts (they load them from the kernel cache; a kernel that does not compile stops here,
    exit 3); join or start Ray (a cluster that does not answer stops here; a local Ray that
-   fails to start or dies is started once more) while a thread creates store and
-   experiment, start the actors, and only once one is warm create the parent run;
+   fails to start or dies is started once more; a local one starts while a thread creates
+   store and experiment, a cluster is joined before they are created), start the actors,
+   and only once one is warm create the parent run;
 5. run, record, then ``then(Recorded)`` (the entry module's report, while Ray shuts down
    in the background), exit 0 / 1 (runs failed) / 130, 143.
 """
