@@ -11,6 +11,7 @@ import pytest
 import qlambda
 from qlambda import loop, rng
 from qlambda.learners import options_of, watkins
+from qlambda.learners.common import C_UPDATES
 from qlambda.learners.fast import C_EPOCH, EPOCH_RING
 from tests import lazy_watkins
 
@@ -48,7 +49,7 @@ def test_the_step_without_a_branch_gives_lazy_tds_bits(maze, exploration, trace,
     assert new[5][C_EPOCH] == old[5][C_EPOCH], f"{label}: another number of epochs"
     if exploration == 0.5:
         assert new[5][C_EPOCH] > EPOCH_RING, f"{label}: the ring was not settled"
-    assert new[5][1] == old[5][1], f"{label}: the update counts differ"
+    assert new[5][C_UPDATES] == old[5][C_UPDATES], f"{label}: the update counts differ"
     assert np.abs(old[0]).max() > 1.0, f"{label}: nothing learnt"
     differ = int((new[0] != old[0]).sum())
     assert new[0].tobytes() == old[0].tobytes(), f"{label}: {differ} Q-values differ in bits"

@@ -99,7 +99,6 @@ def bench(args: argparse.Namespace, workdir: Path) -> int:
           f"{n.get('workers_warm_s', 0):.1f} s")
     print(f"bench:   CPU of the runs themselves: {n.get('runs_cpu_s', 0):.1f} s over "
           f"{params.get('workers', '?')} workers")
-    print(f"bench:   startup + imports + Table 1 report: {wall - sweep_wall:.1f} s")
     efficiency = parallel_efficiency(n, params)
     if math.isnan(efficiency):
         print("bench: no run phase recorded (nothing ran, or a sweep older than the "
@@ -123,18 +122,19 @@ def bench(args: argparse.Namespace, workdir: Path) -> int:
               f"Ray start {n.get('ray_start_s', 0):.1f}, the store and the actors' warm-up "
               f"meanwhile), and {wall - phase - before:.1f} s before and after the sweep "
               f"(Python, imports, the config; the Table 1 report, Ray's shutdown, exit)")
-        whole = runs / (int(params.get("workers", 0) or 1) * wall)
+        whole = parallel_efficiency(n, params, over_s=wall)
         print(f"bench: whole-command efficiency = run CPU / (workers x command wall) = "
               f"{runs:.1f} / ({params.get('workers', '?')} x {wall:.1f}) = {whole:.3f} "
-              f"(target >= 0.9: {'MET' if whole >= 0.9 else 'MISSED'}; the rest of the "
-              f"command, {wall - phase:.1f} s, is not parallel)")
+              f"(target >= 0.9: {'MET' if whole >= 0.9 else 'MISSED'})")
     print(f"bench: wall time target < 180 s: {'MET' if wall < 180 else 'MISSED'}")
     return 0
 
 
-def parallel_efficiency(metrics: dict[str, float], params: dict[str, str]) -> float:
-    """Sum of the runs' CPU seconds / (workers x wall seconds of the run phase); NaN when
-    the sweep recorded no run phase (nothing ran)."""
+def parallel_efficiency(metrics: dict[str, float], params: dict[str, str],
+                        over_s: float | None = None) -> float:
+    """Sum of the runs' CPU seconds / (workers x wall seconds of the run phase, or of
+    ``over_s``: the whole command's); NaN when the sweep recorded no run phase (nothing
+    ran)."""
     try:
         workers = int(params.get("workers", 0))
     except (TypeError, ValueError):
@@ -142,7 +142,7 @@ def parallel_efficiency(metrics: dict[str, float], params: dict[str, str]) -> fl
     phase = metrics.get("run_phase_s", 0.0)
     if workers <= 0 or not phase:
         return float("nan")
-    return metrics.get("runs_cpu_s", 0.0) / (workers * phase)
+    return metrics.get("runs_cpu_s", 0.0) / (workers * (over_s or phase))
 
 
 if __name__ == "__main__":
