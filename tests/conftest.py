@@ -8,6 +8,7 @@ we started: other sessions' Ray clusters and servers on this machine are never t
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -33,6 +34,16 @@ TESTS = Path(__file__).resolve().parent
 PYTHONPATH = os.pathsep.join(p for p in (str(REPO), str(TESTS), os.environ.get("PYTHONPATH"))
                              if p)
 SMOKE = ["experiment=smoke", "report=false"]  # the sweep tests' grid: 6 runs of seconds
+
+
+def pytest_collection_modifyitems(items) -> None:
+    """The long end-to-end modules (marked slow) first, each module's tests in their order.
+
+    The suite runs on two xdist workers a module at a time (pyproject's addopts: -n 2
+    --dist loadfile --no-loadscope-reorder), and a worker that is done with a module takes
+    the next in this order: the long ones first, so the short ones fill in at the end
+    instead of one worker finishing a long module alone."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable
 
 
 def free_port() -> int:
@@ -212,8 +223,8 @@ class RayHead:
         return f"127.0.0.1:{self.port}"
 
     def start(self, timeout: float = 120.0) -> RayHead:
-        temp = self.root / "ray"
-        temp.mkdir(parents=True, exist_ok=True)
+        # Ray's socket paths must stay under 108 bytes: not under an xdist worker's tmp dir
+        temp = self.temp = Path(tempfile.mkdtemp(prefix="qlr-"))
         log = (self.root / "head.log").open("ab")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--block",
@@ -239,6 +250,7 @@ class RayHead:
         if self.proc is not None:
             stop_group(self.proc, timeout=5.0)  # it drains for 30 s: no need, it is ours
             self.proc = None
+            shutil.rmtree(self.temp, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")

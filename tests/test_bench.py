@@ -13,6 +13,8 @@ import qlambda
 from jobs.ops import bench
 from qlambda.experiment import random_walk
 
+pytestmark = pytest.mark.slow  # a long end-to-end module: first in the queue (conftest.py)
+
 
 @pytest.fixture(scope="module")
 def maze():

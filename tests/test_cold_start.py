@@ -8,9 +8,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from conftest import runs_in, stop_group, subprocess_env
 
 from jobs import vocab
+
+pytestmark = pytest.mark.slow  # a long end-to-end module: first in the queue (conftest.py)
 
 TIMEOUT_S = 300  # a failure should show the output, not hang the suite; expected: ~1 min
 SMOKE_RUNS = 6  # 2 mazes x 3 systems x 1 seed

@@ -11,6 +11,7 @@ import signal
 import socket
 import threading
 
+import pytest
 from conftest import SMOKE, assert_store_holds_grid, run_cli, runs_in, start_cli, wait_for
 from fault_workers import FaultyWorker, running_pid, set_faults
 
@@ -18,6 +19,8 @@ from jobs import vocab
 from jobs.run import sweep as driver
 from jobs.run.config import load_sweep
 from jobs.vocab import TAG_ATTEMPTS, TAG_WORKER
+
+pytestmark = pytest.mark.slow  # a long end-to-end module: first in the queue (conftest.py)
 
 
 def statuses(uri: str) -> dict[str, list[str]]:

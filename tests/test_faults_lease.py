@@ -4,11 +4,14 @@ running all of them, and the store ends with exactly one FINISHED run per grid p
 
 from __future__ import annotations
 
+import pytest
 from conftest import SMOKE, assert_store_holds_grid, runs_in, start_cli
 
 from jobs import vocab
 from jobs.run.config import load_sweep
 from jobs.run.tracking import Tracker
+
+pytestmark = pytest.mark.slow  # a long end-to-end module: first in the queue (conftest.py)
 
 # 12 runs of 2M steps on one worker per driver: both are still busy when the other starts
 GRID = [*SMOKE, "seeds=[0,1]", "run.steps=2000000", "run.monitor_every=100000",

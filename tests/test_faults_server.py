@@ -20,7 +20,7 @@ from jobs.run import sweep as driver
 from jobs.run.config import load_sweep
 from jobs.vocab import EXIT_ABORTED
 
-pytestmark = pytest.mark.usefixtures("ray_local")
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("ray_local")]
 GRID = [*SMOKE, "seeds=[0,1]"]  # 12 short runs, stretched to ~0.4 s each by delay_s
 
 

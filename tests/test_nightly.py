@@ -29,6 +29,8 @@ from jobs.report.formats import Claim
 from jobs.report.results import Excluded, Selection
 from jobs.report.stats import Row, Stat
 
+pytestmark = pytest.mark.slow  # a long end-to-end module: first in the queue (conftest.py)
+
 OPTS = Options(total_tolerance=0.02, cpu_tolerance=0.25, min_cpu_s=0.05,
                claims_must_hold=(5, 6, 7),
                baseline=None, date="2026-01-02", out_dir=None)

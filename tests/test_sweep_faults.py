@@ -19,7 +19,7 @@ from jobs.run import sweep as driver
 from jobs.run.config import load_sweep
 from jobs.vocab import EXIT_RUNS_FAILED, TAG_ATTEMPTS, TAG_ERROR
 
-pytestmark = pytest.mark.usefixtures("ray_local")
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("ray_local")]
 
 
 def statuses(uri: str) -> dict[str, list[str]]:

@@ -25,6 +25,8 @@ from jobs.run import sweep as driver
 from jobs.run.config import load_sweep
 from jobs.vocab import EXIT_INTERNAL
 
+pytestmark = pytest.mark.slow  # a long end-to-end module: first in the queue (conftest.py)
+
 START_DELAY_S = 2.0  # each actor takes this long to start: the kill lands while we wait
 DETECT_S = 5.0  # a dead raylet must be noticed within this
 

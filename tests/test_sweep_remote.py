@@ -10,6 +10,8 @@ from conftest import SMOKE, run_cli, runs_in
 from jobs import vocab
 from jobs.run.config import load_sweep
 
+pytestmark = pytest.mark.slow  # a long end-to-end module: first in the queue (conftest.py)
+
 DETERMINISTIC = (vocab.M_FINAL, vocab.M_TOTAL, vocab.M_GOALS, vocab.M_UPDATES_PER_STEP,
                  vocab.M_OPTIMUM)
 

@@ -32,6 +32,8 @@ from jobs import vocab
 from jobs.report import table1
 from jobs.report.figure2 import Counts
 
+pytestmark = pytest.mark.slow  # a long end-to-end module: first in the queue (conftest.py)
+
 REPO = Path(__file__).resolve().parent.parent
 CODE = "0.1.0+test"
 SIZE, STEPS, BLOCK = 10, 6_000, 500

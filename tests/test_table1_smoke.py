@@ -22,6 +22,8 @@ from mlflow import MlflowClient
 
 from jobs import vocab
 
+pytestmark = pytest.mark.slow  # a long end-to-end module: first in the queue (conftest.py)
+
 REPO = Path(__file__).resolve().parent.parent
 SMOKE_ROWS = ["Q-learning", "Fast Q(0.9)", "PW Q(0.9)"]  # conf/systems/smoke.yaml
 SMOKE_RUNS = 6  # 2 small mazes x 3 systems x seed 0

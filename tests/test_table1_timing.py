@@ -31,6 +31,8 @@ from jobs.report import table1
 from jobs.run.config import load_sweep
 from jobs.vocab import TAG_WORKER
 
+pytestmark = pytest.mark.slow  # a long end-to-end module: first in the queue (conftest.py)
+
 OVERRIDES = ["experiment=smoke", "maze.count=5", "maze.size=8", "run.steps=3000",
              "run.monitor_every=500", "run.final_window=500"]
 OLD_CODE = "0.0.1+gold"
