@@ -21,10 +21,11 @@ from pathlib import Path
 
 import pytest
 
-# The suite's kernels go to a folder of its own under tmp, shared by its subprocesses and Ray
-# workers (they inherit the environment); each kernel compiles once, in the first process
-# that needs it, while the others wait for it (qlambda/compile.py). Set it to keep kernels
-# between runs: QLAMBDA_KERNEL_CACHE=~/.cache/qlambda pytest
+# The suite's kernels go to a folder of its own under tmp, shared by its subprocesses, Ray
+# workers and both xdist workers (set here in the controller before it starts them: they
+# inherit the environment); each kernel compiles once, in the first process that needs it,
+# while the others wait for it (qlambda/compile.py). Set it to keep kernels between runs:
+# QLAMBDA_KERNEL_CACHE=~/.cache/qlambda pytest
 os.environ.setdefault("QLAMBDA_KERNEL_CACHE", tempfile.mkdtemp(prefix="qlambda-kernels-"))
 
 REPO = Path(__file__).resolve().parent.parent
@@ -40,10 +41,14 @@ def pytest_collection_modifyitems(items) -> None:
     """The long end-to-end modules (marked slow) first, each module's tests in their order.
 
     The suite runs on two xdist workers a module at a time (pyproject's addopts: -n 2
-    --dist loadfile --no-loadscope-reorder), and a worker that is done with a module takes
-    the next in this order: the long ones first, so the short ones fill in at the end
-    instead of one worker finishing a long module alone."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable
+    --dist loadfile --no-loadscope-reorder), and a worker takes the next module in this
+    order once it has two tests or fewer left: the long ones first (alphabetically among
+    themselves), so the short ones fill in at the end instead of one worker finishing a
+    long module alone. The key is the module's mark, so a module stays in one piece."""
+    def short(item) -> bool:
+        return item.getparent(pytest.Module).get_closest_marker("slow") is None
+
+    items.sort(key=short)  # stable: each module's tests keep their order
 
 
 def free_port() -> int:
@@ -210,8 +215,9 @@ def monkeypatch_module():
 
 
 class RayHead:
-    """`ray start --head --block` on 127.0.0.1 with a free port and a tmp --temp-dir, auth
-    off (RAY_AUTH_MODE=disabled, also in ``env`` for the clients); stop() kills exactly it."""
+    """`ray start --head --block` on 127.0.0.1 with a free port and a short --temp-dir of
+    its own under /tmp, auth off (RAY_AUTH_MODE=disabled, also in ``env`` for the clients);
+    stop() kills exactly it and removes the temp dir (so does a start that fails)."""
 
     def __init__(self, root: Path, num_cpus: int = 2):
         self.root, self.port, self.num_cpus = root, free_port(), num_cpus
@@ -224,7 +230,8 @@ class RayHead:
 
     def start(self, timeout: float = 120.0) -> RayHead:
         # Ray's socket paths must stay under 108 bytes: not under an xdist worker's tmp dir
-        temp = self.temp = Path(tempfile.mkdtemp(prefix="qlr-"))
+        # (nor a long $TMPDIR)
+        temp = self.temp = Path(tempfile.mkdtemp(prefix="qlr-", dir="/tmp"))
         log = (self.root / "head.log").open("ab")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--block",
@@ -233,7 +240,11 @@ class RayHead:
              "--disable-usage-stats"],
             env=self.env, cwd=self.root, stdout=log, stderr=subprocess.STDOUT,
             start_new_session=True)
-        wait_for(self._answers, timeout, f"ray head on port {self.port}", interval=0.5)
+        try:
+            wait_for(self._answers, timeout, f"ray head on port {self.port}", interval=0.5)
+        except BaseException:
+            self.stop()
+            raise
         return self
 
     def _answers(self) -> bool:
