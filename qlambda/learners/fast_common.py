@@ -144,9 +144,20 @@ def end_slope(F, node, delta):
 
 @inlined
 def values_into(Q, F, C, s, delta):
-    """Q(s, a) for every action a of s, Local-Updated to `delta`, into Q."""
+    """Q(s, a) for every action a of s, Local-Updated to `delta`, into Q.
+
+    Four actions (the mazes) written out: the loop compiles to a vector loop behind
+    run-time checks that F and Q do not overlap, and the lazy learners' whole-run loops
+    prepare s_{t+1} through here every step, before a_{t+1} is selected (Watkins: ~1 ns a
+    step, docs/performance.md); the same Local Updates in the same order, the same bits."""
     n_actions = U(C[C_ACTIONS])
     base = U(s) * n_actions
+    if n_actions == U(4):
+        Q[base] = local_update(F, base, delta)  # LU lines 1-2
+        Q[base + U(1)] = local_update(F, base + U(1), delta)
+        Q[base + U(2)] = local_update(F, base + U(2), delta)
+        Q[base + U(3)] = local_update(F, base + U(3), delta)
+        return
     for node in range(base, base + n_actions):
         Q[node] = local_update(F, U(node), delta)  # LU lines 1-2
 

@@ -82,21 +82,8 @@ __all__ = ["C_PENDING", "NEEDS_NEXT_ACTION", "new_state", "prepare", "settle", "
 def prepare(Q, F, I, H, G, C, s):
     """s's current values into Q, for the selection of an action there (not counted: the
     update counts the reads of s_{t+1}); they stay current until the next update, which
-    reads them if s is its s_{t+1} (C_SYNCED; settle skips s likewise).
-
-    Four actions (the mazes) written out: the whole-run loop prepares s_{t+1} every step,
-    between s_{t+1} and the selection of a_{t+1}, and evaluate_state's loop over
-    C[C_ACTIONS] actions compiles to a vector loop behind run-time checks that F and Q do
-    not overlap; the same four Local Updates, the same bits."""
-    if C[C_ACTIONS] == 4:
-        base = U(s) * U(4)
-        seen = delta_seen(G, I[0, epoch_at(C, s)])
-        Q[base] = local_update(F, base, seen)  # LU lines 1-2
-        Q[base + U(1)] = local_update(F, base + U(1), seen)
-        Q[base + U(2)] = local_update(F, base + U(2), seen)
-        Q[base + U(3)] = local_update(F, base + U(3), seen)
-    else:
-        evaluate_state(Q, F, I, G, C, s)
+    reads them if s is its s_{t+1} (C_SYNCED; settle skips s likewise)."""
+    evaluate_state(Q, F, I, G, C, s)
     C[C_SYNCED] = s
 
 
