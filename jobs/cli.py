@@ -5,9 +5,12 @@ traceback as well."""
 
 from __future__ import annotations
 
+import atexit
+import os
 import sys
 import traceback
 from collections.abc import Callable
+from typing import NoReturn
 
 from jobs.errors import (
     DEBUG_ENV,
@@ -50,3 +53,30 @@ def cli_errors(main: Callable[[list[str]], int], argv: list[str], prog: str) -> 
         print(f"{prog}: internal error: {type(exc).__name__}: {one_line(exc)}{hint}",
               file=sys.stderr)
         return EXIT_INTERNAL
+
+
+def exit_now(code: int) -> NoReturn:
+    """End a command that is done without the interpreter's teardown of its modules (1.1 s
+    after a sweep here: MLflow, Ray, numba, pandas, matplotlib): what a normal exit does
+    first is done here -- the atexit handlers run, MLflow's SQLite engines are closed (the
+    last connection folds the WAL into the store file), stdout and stderr flushed."""
+    try:
+        run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
+        if run_exit_handlers is not None:
+            run_exit_handlers()
+        close_sqlite_engines()
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(code)
+
+
+def close_sqlite_engines() -> None:
+    """Dispose of every engine MLflow's SQL stores opened in this process (if any)."""
+    module = sys.modules.get("mlflow.store.tracking.sqlalchemy_store")
+    engines = getattr(getattr(module, "SqlAlchemyStore", None), "_engine_map", {})
+    for engine in list(engines.values()):
+        try:
+            engine.dispose()
+        except Exception:  # noqa: BLE001 - closing at exit: nothing left to tell
+            pass

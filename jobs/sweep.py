@@ -13,8 +13,9 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass, field
 
-from jobs.cli import cli_errors
+from jobs.cli import cli_errors, exit_now
 from jobs.errors import UserError, one_line
+from jobs.report.standby import Standby, StandbyLost
 from jobs.run.config import compose_config, print_cfg, resolve
 from jobs.run.grid import parse_sweep
 
@@ -78,18 +79,27 @@ def parse_args(argv: list[str]) -> Args:
     return args
 
 
-def report_step(done) -> None:
+def report_step(done, standby=None) -> None:
     """The sweep's last step (``report: true``): the report of its parent run, its files under
-    the store dir (the cwd stays clean). The runs are recorded: a report that fails is a
-    warning, not the sweep's failure."""
+    the store dir (the cwd stays clean), built by the standby process when there is one
+    (jobs.report.standby: its imports are done), else here. The runs are recorded: a report
+    that fails is a warning, not the sweep's failure."""
     if not done.sweep.report:
         return
-    from jobs.report import table1  # see _main: the report wing's imports
-
+    out_dir = done.store_dir / "reports" / done.parent_run_id
     try:
+        try:
+            if standby is None:
+                raise StandbyLost("no standby")
+            print(standby.report(done.tracking_uri, done.experiment, done.parent_run_id,
+                                 out_dir), end="", file=done.out)
+            return
+        except StandbyLost:
+            pass
+        from jobs.report import table1  # see _main: the report wing's imports
+
         table1.report_for_sweep(done.tracking_uri, done.experiment, done.parent_run_id,
-                                out_dir=done.store_dir / "reports" / done.parent_run_id,
-                                echo=done.out)
+                                out_dir=out_dir, echo=done.out)
     except Exception as exc:  # noqa: BLE001 - the runs are recorded; the report is extra
         print(f"{PROG}: warning: the Table 1 report failed: {one_line(exc)}", file=sys.stderr)
 
@@ -110,10 +120,16 @@ def _main(argv: list[str]) -> int:
     sweep = parse_sweep(config)
     # The run and report wings are imported once the config is valid: --help, --cfg and bad
     # input answer in about 1 s, without the wings' 4 s of imports (python -X importtime:
-    # mlflow 1.6 s, scipy.stats 1.1 s, matplotlib 0.9 s, ray 0.4 s).
-    from jobs.run.sweep import run_sweep
+    # mlflow 1.6 s, scipy.stats 1.1 s, matplotlib 0.9 s, ray 0.4 s). The report wing's are
+    # done meanwhile in a process of its own, at the lowest priority (jobs.report.standby).
+    standby = Standby.start() if sweep.report and not sweep.dry_run else None
+    try:
+        from jobs.run.sweep import run_sweep
 
-    return run_sweep(sweep, then=report_step)
+        return run_sweep(sweep, then=lambda done: report_step(done, standby))
+    finally:
+        if standby is not None:
+            standby.close()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -122,4 +138,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

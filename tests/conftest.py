@@ -27,6 +27,9 @@ import pytest
 # while the others wait for it (qlambda/compile.py). Set it to keep kernels between runs:
 # QLAMBDA_KERNEL_CACHE=~/.cache/qlambda pytest
 os.environ.setdefault("QLAMBDA_KERNEL_CACHE", tempfile.mkdtemp(prefix="qlambda-kernels-"))
+# The same for the template of a fresh MLflow store (jobs/run/store_template.py): the suite's
+# first new store runs MLflow's migrations, the others copy what they made.
+os.environ.setdefault("QLAMBDA_STORE_CACHE", tempfile.mkdtemp(prefix="qlambda-stores-"))
 
 REPO = Path(__file__).resolve().parent.parent
 TESTS = Path(__file__).resolve().parent

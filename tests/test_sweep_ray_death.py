@@ -151,3 +151,19 @@ def test_the_sweep_returns_with_its_ray_stopped_its_shutdown_overlapping_the_rep
         "run_sweep must wait for Ray's shutdown before it returns"
     assert raylet and raylet[0] and not os.path.exists(f"/proc/{raylet[0]}"), \
         f"the sweep's raylet (pid {raylet}) must have exited when run_sweep returns"
+
+
+def test_a_private_local_ray_starts_without_the_processes_it_has_no_use_for(private_ray):
+    """No autoscaler monitor, log monitor or dashboard API server (jobs/run/local_ray.py):
+    Ray's core and its agents only, and actors run on it."""
+    plain = ray._private.node.Node
+    cluster = executor.RayCluster(load_sweep([*SMOKE, "cluster.num_cpus=2"]).cluster)
+    with cluster:
+        kinds = set(ray._private.worker._global_node.all_processes)
+        answer = ray.get(ray.remote(num_cpus=1)(lambda: 41).remote())
+    cluster.wait_stopped()
+    assert answer == 41, "a task must run on the lean Ray"
+    assert {"gcs_server", "raylet"} <= kinds, f"Ray's core is missing: {sorted(kinds)}"
+    unused = kinds & {"monitor", "log_monitor", "dashboard"}
+    assert not unused, f"the private Ray started {sorted(unused)}"
+    assert ray._private.node.Node is plain, "Ray's own Node must be back after the start"

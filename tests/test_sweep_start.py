@@ -9,6 +9,7 @@ import math
 import re
 
 import pytest
+import ray
 from conftest import SMOKE, assert_one_line_error, runs_in
 from fault_workers import FaultyWorker, set_faults
 
@@ -18,7 +19,7 @@ from jobs import vocab
 from jobs.cli import cli_errors
 from jobs.errors import SetupError
 from jobs.ops import bench_sweep
-from jobs.run import executor
+from jobs.run import executor, local_ray
 from jobs.run import sweep as driver
 from jobs.run.config import load_sweep
 from jobs.run.worker import learners_of
@@ -143,3 +144,17 @@ def test_a_slow_warm_up_is_not_bounded_by_the_start_timeout(ray_local, tmp_path,
     assert re.search(r"workers loading kernels \.\.\. \d+ s", err), \
         f"a long warm-up must be announced, with its seconds: {err}"
     set_faults()
+
+
+def test_the_lean_start_leaves_ray_alone_with_a_dashboard_or_a_moved_private_api(monkeypatch):
+    plain = ray._private.node.Node
+    with local_ray.lean_head(dashboard=True) as lean:
+        assert lean is False and ray._private.node.Node is plain, \
+            "cluster.dashboard=true must get Ray's full start"
+    with pytest.raises(RuntimeError), local_ray.lean_head(dashboard=False) as lean:
+        assert lean and issubclass(ray._private.node.Node, plain), "no lean head swapped in"
+        raise RuntimeError("ray.init failed")
+    assert ray._private.node.Node is plain, "Ray's own Node must be back after a failed start"
+    monkeypatch.setattr(ray._private.node, "Node", object)  # a Ray whose Node has moved on
+    with local_ray.lean_head(dashboard=False) as lean:
+        assert lean is False and ray._private.node.Node is object, "the plain start, untouched"

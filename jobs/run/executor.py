@@ -54,6 +54,7 @@ except ImportError:
 
 from jobs import vocab
 from jobs.errors import SetupError, UserError
+from jobs.run import local_ray
 
 if TYPE_CHECKING:  # types only: the driver (jobs.run.sweep) hands them in
     from jobs.run.grid import ClusterOptions, RunSpec
@@ -119,9 +120,11 @@ class RayCluster:
         opts = self.opts
         for attempt in range(1 + RESTARTS):
             try:
-                ray.init(address="local", num_cpus=opts.num_cpus or os.cpu_count() or 1,
-                         include_dashboard=opts.dashboard, logging_level=logging.WARNING,
-                         log_to_driver=True, _system_config=lean_local_ray(opts.dashboard))
+                with local_ray.lean_head(opts.dashboard) as lean:
+                    ray.init(address="local", num_cpus=opts.num_cpus or os.cpu_count() or 1,
+                             include_dashboard=opts.dashboard, logging_level=logging.WARNING,
+                             log_to_driver=not lean,
+                             _system_config=local_ray.system_config(opts.dashboard))
                 return
             except Exception as exc:  # noqa: BLE001 - Ray raises bare Exceptions here
                 cause = f"{type(exc).__name__}: {_first_line(exc)}"
@@ -211,19 +214,6 @@ class RayCluster:
         stopping, self._stopping = self._stopping, None
         if stopping is not None:
             stopping.join()
-
-
-def lean_local_ray(dashboard: bool) -> dict[str, Any]:
-    """A private local Ray's _system_config: no task workers started ahead (the sweep's
-    actors then start as processes of their own: ray.init 3.9-4.0 s instead of 4.5-4.6, the
-    two actors ready 0.9 s after it instead of 0.3-0.5, about the same in all), and, without
-    the dashboard to show them, no metrics collected. Measured here with two idle actors:
-    0.86-1.02 CPU-s per 20 s in Ray's processes, against 1.0-1.2 with Ray's defaults."""
-    config: dict[str, Any] = {"enable_worker_prestart": False,
-                              "prestart_worker_first_driver": False}
-    if not dashboard:
-        config["enable_metrics_collection"] = False
-    return config
 
 
 class RayDied(SetupError):

@@ -29,6 +29,7 @@ import numpy as np
 # and which a sweep stopped by bad input or a dry run on a new store never pays.
 from jobs import vocab
 from jobs.errors import UserError
+from jobs.run import store_template
 from jobs.run.grid import RunSpec, TrackingOptions
 from jobs.run.spool import GONE, driver_id, driver_state
 
@@ -103,26 +104,33 @@ def _create_sqlite_store(path: Path) -> None:
     A reader polling the path (jobs.table1, a test waiting for the first runs) that opened a
     half-made store would start the same migrations, and two processes migrating one file
     leave it unusable for good ("table ... already exists"). Two sweeps creating it at once:
-    the first link wins and the other's file is discarded."""
-    from mlflow.tracking import MlflowClient
-
-    from jobs.run.sqlstore import sql_store
-
+    the first link wins and the other's file is discarded. The tables come from a template
+    when there is one (jobs.run.store_template: MLflow's migrations run once per version)."""
     _quiet_mlflow()
     path.parent.mkdir(parents=True, exist_ok=True)
     fresh = path.with_name(f"{path.name}.{os.getpid()}.new")
     _remove_sqlite(fresh)  # left by a creation that died
     try:
-        _enable_wal(fresh)
-        store = sql_store(MlflowClient(tracking_uri=vocab.sqlite_uri(fresh)))  # the migrations
-        if store is not None:
-            store.engine.dispose()  # closing the last connection folds the WAL into the file
+        store_template.make_store(fresh, _open_new_store)
         try:
             os.link(fresh, path)  # never replaces: a store already there is kept
         except FileExistsError:
             pass
     finally:
         _remove_sqlite(fresh)
+
+
+def _open_new_store(path: Path) -> None:
+    """Open a new store once and close it: on an empty path MLflow migrates its tables, on a
+    template's copy it checks them and adds the Default experiment."""
+    from mlflow.tracking import MlflowClient
+
+    from jobs.run.sqlstore import sql_store
+
+    _enable_wal(path)
+    store = sql_store(MlflowClient(tracking_uri=vocab.sqlite_uri(path)))
+    if store is not None:
+        store.engine.dispose()  # closing the last connection folds the WAL into the file
 
 
 def _remove_sqlite(path: Path) -> None:

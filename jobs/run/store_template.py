@@ -1,0 +1,111 @@
+"""A fresh SQLite store copied from a template: MLflow's migrations run once per version.
+
+MLflow makes every new SQLite store by running all its schema migrations (alembic): 2.2 CPU-s
+here, paid by each new sweep directory and each test's store, and at a sweep's start on the
+critical path once a lean local Ray is up in 1.5 s. What they leave is the same file every
+time but for one row: the Default experiment, whose artifact location depends on where the
+store is made. So the first store made under a set of versions (MLflow, SQLAlchemy, alembic)
+is migrated as before and kept, without that row and in rollback-journal mode, as a template
+in the user's cache (``$QLAMBDA_STORE_CACHE``, else platformdirs' ``~/.cache/qlambda``,
+folder ``mlflow-stores``). A later store starts as a copy of it: MLflow, opening the copy,
+checks that its schema is current (as for any store) and adds the Default experiment itself.
+A template that does not open is removed and the store migrated as before.
+
+tests/test_store_template.py checks that a store from the template holds what a migrated
+one holds.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import sqlite3
+from collections.abc import Callable
+from importlib import metadata
+from pathlib import Path
+
+import platformdirs
+
+DEFAULT_EXPERIMENT_ID = 0  # MLflow's "Default": made by the store when missing
+
+
+def cache_dir() -> Path:
+    own = os.environ.get("QLAMBDA_STORE_CACHE")
+    if own:
+        return Path(own)
+    return Path(platformdirs.user_cache_dir("qlambda", appauthor=False)) / "mlflow-stores"
+
+
+def template_path() -> Path:
+    """The template of the installed versions: another version makes another template."""
+    versions = "-".join(f"{name}{_version(name)}" for name in ("mlflow", "sqlalchemy", "alembic"))
+    return cache_dir() / f"{versions}.db"
+
+
+def make_store(fresh: Path, open_store: Callable[[Path], None]) -> None:
+    """A new store at ``fresh`` (a path where nothing is): a copy of the template, opened by
+    ``open_store`` (which makes MLflow check it and add the Default experiment), or, with no
+    usable template, made by ``open_store`` from nothing (the migrations) and kept as the
+    template. ``open_store`` closes its connections before it returns."""
+    template = template_path()
+    if template.is_file() and not _is_migrated(template):
+        with contextlib.suppress(OSError):  # an empty file, another program's database
+            template.unlink()
+    if template.is_file():
+        try:
+            shutil.copyfile(template, fresh)
+            open_store(fresh)
+            return
+        except Exception:  # noqa: BLE001 - a broken or foreign template: migrate instead
+            _remove_sqlite(fresh)
+            with contextlib.suppress(OSError):
+                template.unlink()
+    open_store(fresh)
+    with contextlib.suppress(OSError, sqlite3.Error):  # a cache we cannot write: no template
+        keep_as_template(fresh, template)
+
+
+def keep_as_template(store: Path, template: Path) -> None:
+    """Save a just-migrated, closed ``store`` as ``template``, atomically (two processes
+    saving at once: the last rename wins, and both files are whole)."""
+    template.parent.mkdir(parents=True, exist_ok=True)
+    partial = template.with_name(f"{template.name}.{os.getpid()}.part")
+    try:
+        shutil.copyfile(store, partial)
+        con = sqlite3.connect(partial)
+        try:
+            with con:
+                con.execute("DELETE FROM experiments WHERE experiment_id = ?",
+                            (DEFAULT_EXPERIMENT_ID,))
+            con.execute("PRAGMA journal_mode=DELETE")  # the store's own mode is set per copy
+        finally:
+            con.close()
+        os.replace(partial, template)
+    finally:
+        _remove_sqlite(partial)
+
+
+def _is_migrated(path: Path) -> bool:
+    """A store MLflow's migrations made: its alembic version recorded (an empty file is an
+    empty SQLite database, on which MLflow would simply migrate, every time)."""
+    try:
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            return len(con.execute("SELECT version_num FROM alembic_version").fetchall()) == 1
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return False
+
+
+def _version(name: str) -> str:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "none"
+
+
+def _remove_sqlite(path: Path) -> None:
+    for part in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
+        part.unlink(missing_ok=True)
