@@ -59,7 +59,11 @@ def exit_now(code: int) -> NoReturn:
     """End a command that is done without the interpreter's teardown of its modules (1.1 s
     after a sweep here: MLflow, Ray, numba, pandas, matplotlib): what a normal exit does
     first is done here -- the atexit handlers run, MLflow's SQLite engines are closed (the
-    last connection folds the WAL into the store file), stdout and stderr flushed."""
+    last connection folds the WAL into the store file), stdout and stderr flushed. Under a
+    profiler or a tracer (``python -m cProfile``, coverage), which write their data at the
+    teardown, it is a normal exit."""
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        sys.exit(code)
     try:
         run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
         if run_exit_handlers is not None:

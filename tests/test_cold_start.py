@@ -45,6 +45,8 @@ def test_the_smoke_sweep_works_from_a_cold_kernel_cache_in_a_fresh_directory(tmp
     shown = f"exit {code}\n--- stdout\n{out[-6000:]}\n--- stderr\n{err[-6000:]}"
     assert code == 0, f"the smoke sweep failed from a cold kernel cache:\n{shown}"
     assert "compiling kernels" in err, f"stderr does not show the compile step:\n{shown}"
+    left = sorted(p.name for p in tmp_store.dir.glob("mlflow.db-*"))  # before we open it
+    assert not left, f"the command exited with its store open ({left} beside mlflow.db)"
     compiled = list(kernels.glob("kernels-*/**/*.nbi"))
     assert compiled, f"no kernel was written to the cold cache {kernels}:\n{shown}"
     points = runs_in(tmp_store.uri, role=vocab.ROLE_POINT)
@@ -52,6 +54,7 @@ def test_the_smoke_sweep_works_from_a_cold_kernel_cache_in_a_fresh_directory(tmp
     assert len(finished) == SMOKE_RUNS, (
         f"{len(finished)} FINISHED runs of {SMOKE_RUNS} in the store "
         f"({len(points)} in all):\n{shown}")
+    assert "report: " in out and "claim 1:" in out, f"the sweep printed no report:\n{shown}"
     assert list(cwd.iterdir()) == [], (
         f"the sweep wrote into the cwd although tracking.store_dir is elsewhere: "
         f"{sorted(p.name for p in cwd.iterdir())}")

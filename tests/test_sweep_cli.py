@@ -4,6 +4,8 @@ exit, no traceback, and nothing written (no store, no Hydra outputs in the cwd).
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 
 import pytest
 from conftest import SMOKE, assert_one_line_error, free_port, run_cli, subprocess_env
@@ -145,3 +147,14 @@ def test_user_config_dir_adds_presets(tmp_path, capsys, monkeypatch):
     code = sweep_mod.main(["--config-dir", str(tmp_path / "myconf"), "experiment=broken"])
     assert code == EXIT_USAGE
     assert_one_line_error(capsys.readouterr().err, "YAML")
+
+
+def test_the_command_exits_normally_under_a_profiler(tmp_path):
+    """The sweep skips the interpreter's teardown (jobs.cli.exit_now), but not under cProfile
+    or coverage, which write their data then."""
+    out = tmp_path / "sweep.prof"
+    proc = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(out), "-m",
+                           "jobs.sweep", "--help"], cwd=tmp_path, env=subprocess_env(),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert out.is_file() and out.stat().st_size > 0, "cProfile wrote no profile"

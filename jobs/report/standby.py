@@ -100,11 +100,12 @@ class Standby:
         return True
 
     def close(self) -> None:
-        """Stop the standby (done, or never asked): end of its stdin, then a kill."""
+        """Stop the standby (done, or never asked): end of its stdin, which ends one that is
+        ready at once; one still importing is killed."""
         with contextlib.suppress(OSError):
             self.proc.stdin.close()
         try:
-            self.proc.wait(timeout=2.0)
+            self.proc.wait(timeout=2.0 if self.ready else 0)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
