@@ -5,8 +5,7 @@ traceback as well."""
 
 from __future__ import annotations
 
-import atexit
-import os
+import gc
 import sys
 import traceback
 from collections.abc import Callable
@@ -55,24 +54,16 @@ def cli_errors(main: Callable[[list[str]], int], argv: list[str], prog: str) -> 
         return EXIT_INTERNAL
 
 
-def exit_now(code: int) -> NoReturn:
-    """End a command that is done without the interpreter's teardown of its modules (1.1 s
-    after a sweep here: MLflow, Ray, numba, pandas, matplotlib): what a normal exit does
-    first is done here -- the atexit handlers run, MLflow's SQLite engines are closed (the
-    last connection folds the WAL into the store file), stdout and stderr flushed. Under a
-    profiler or a tracer (``python -m cProfile``, coverage), which write their data at the
-    teardown, it is a normal exit."""
-    if sys.getprofile() is not None or sys.gettrace() is not None:
-        sys.exit(code)
-    try:
-        run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
-        if run_exit_handlers is not None:
-            run_exit_handlers()
-        close_sqlite_engines()
-        sys.stdout.flush()
-        sys.stderr.flush()
-    finally:
-        os._exit(code)
+def exit_fast(code: int) -> NoReturn:
+    """Exit without the interpreter's last garbage collection, which walks every object the
+    command made (1.1 s after a sweep here, with MLflow, Ray, numba, pandas and matplotlib
+    loaded: 0.1 s without it); the OS frees them at once. Only that walk is skipped: threads
+    are joined, atexit handlers run, files are closed as usual. MLflow's SQLite engines are
+    closed first, explicitly: what sits in reference cycles is no longer collected at exit,
+    and the last connection's close folds the WAL into the store file."""
+    close_sqlite_engines()
+    gc.freeze()
+    sys.exit(code)
 
 
 def close_sqlite_engines() -> None:

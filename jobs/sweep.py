@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass, field
 
-from jobs.cli import cli_errors, exit_now
+from jobs.cli import cli_errors, exit_fast
 from jobs.errors import UserError, one_line
 from jobs.report.standby import Standby, StandbyLost
 from jobs.run.config import compose_config, print_cfg, resolve
@@ -88,20 +88,27 @@ def report_step(done, standby=None) -> None:
         return
     out_dir = done.store_dir / "reports" / done.parent_run_id
     try:
-        try:
-            if standby is None:
-                raise StandbyLost("no standby")
-            print(standby.report(done.tracking_uri, done.experiment, done.parent_run_id,
-                                 out_dir), end="", file=done.out)
+        shown = _report_in_standby(standby, done, out_dir)
+        if shown is not None:
+            print(shown, end="", file=done.out)
             return
-        except StandbyLost:
-            pass
         from jobs.report import table1  # see _main: the report wing's imports
 
         table1.report_for_sweep(done.tracking_uri, done.experiment, done.parent_run_id,
                                 out_dir=out_dir, echo=done.out)
     except Exception as exc:  # noqa: BLE001 - the runs are recorded; the report is extra
         print(f"{PROG}: warning: the Table 1 report failed: {one_line(exc)}", file=sys.stderr)
+
+
+def _report_in_standby(standby, done, out_dir) -> str | None:
+    """What the standby printed building the report; None without a standby, or with one
+    that could not build it (the report is then built here)."""
+    if standby is None:
+        return None
+    try:
+        return standby.report(done.tracking_uri, done.experiment, done.parent_run_id, out_dir)
+    except StandbyLost:
+        return None
 
 
 def _main(argv: list[str]) -> int:
@@ -138,4 +145,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    exit_now(main())
+    exit_fast(main())

@@ -14,12 +14,11 @@ traceback).
 from __future__ import annotations
 
 import argparse
-import gc
 import sys
 from collections.abc import Sequence
 
 from jobs import vocab
-from jobs.cli import cli_errors
+from jobs.cli import cli_errors, exit_fast
 from jobs.errors import CheckFailed, UserError, one_line
 
 PROG = "python -m jobs.table1"
@@ -82,14 +81,6 @@ def _main(argv: list[str]) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     return cli_errors(_main, argv, PROG)
-
-
-def exit_fast(code: int) -> None:
-    """Exit without the interpreter's last garbage collection, which walks every object a
-    1,000-run report made (~1 s); the OS frees them at once. Only that walk is skipped:
-    atexit handlers (MLflow's, logging's) still run, and the report's files are closed."""
-    gc.freeze()
-    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,8 @@ def recorded(ray_local, tmp_store):
     return done["it"]
 
 
-def test_the_standby_builds_the_report_the_sweep_would(recorded, tmp_path):
+def test_the_standby_builds_the_report_the_sweep_would(recorded, tmp_path, monkeypatch):
+    monkeypatch.setattr(standby_mod, "READY_WAIT_S", 120.0)  # nice 19 on a busy test host
     standby = Standby.start()
     assert standby is not None, "no standby on Linux"
     try:
@@ -63,12 +64,43 @@ def test_the_standby_builds_the_report_the_sweep_would(recorded, tmp_path):
         f"the standby wrote {made}"
 
 
-def test_the_standby_process_is_ready_then_ends_quietly_without_a_request():
+def test_a_standby_gets_ready_and_ends_with_its_sweep(monkeypatch):
+    monkeypatch.setattr(standby_mod, "READY_WAIT_S", 120.0)  # nice 19 on a busy test host
+    standby = Standby.start()
+    assert standby is not None, "no standby on Linux"
+    assert standby._wait_ready(), f"the standby did not get ready (exit {standby.proc.poll()})"
+    started = time.monotonic()
+    standby.close()  # the sweep ended without asking for a report
+    assert standby.proc.returncode == 0, f"the standby exited {standby.proc.returncode}"
+    assert time.monotonic() - started < 1.5, "a ready standby must end at once when closed"
+
+
+def test_a_standby_whose_sweep_is_gone_before_it_is_ready_ends_quietly():
     proc = subprocess.run([sys.executable, "-m", "jobs.report.standby_serve"], input="",
                           capture_output=True, text=True, timeout=120, env=subprocess_env())
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout == '{"ready": true}\n', f"the standby printed {proc.stdout!r}"
-    assert proc.stderr == "", f"the standby printed on stderr: {proc.stderr}"
+    assert proc.stdout == "", f"nobody is listening, yet the standby printed {proc.stdout!r}"
+    assert "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_a_standby_whose_imports_fail_is_not_ready(tmp_path):
+    (tmp_path / "jobs").mkdir()  # a jobs package without the report wing
+    (tmp_path / "jobs" / "__init__.py").write_text("")
+    (tmp_path / "jobs" / "report").mkdir()
+    (tmp_path / "jobs" / "report" / "__init__.py").write_text("")
+    serve_src = Path(standby_mod.__file__).with_name("standby_serve.py")
+    (tmp_path / "jobs" / "report" / "standby_serve.py").write_text(serve_src.read_text())
+    (tmp_path / "jobs" / "cli.py").write_text("import sys\n"
+                                              "def exit_fast(code):\n"
+                                              "    sys.exit(code)\n")
+    env = subprocess_env() | {"PYTHONPATH": str(tmp_path)}
+    with subprocess.Popen([sys.executable, "-m", "jobs.report.standby_serve"], cwd=tmp_path,
+                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True, env=env) as proc:  # stdin stays open: the sweep waits
+        code = proc.wait(timeout=120)
+        out, err = proc.stdout.read(), proc.stderr.read()
+    assert code == 1, f"exit {code}: {err}"
+    assert out == "", f"a standby whose imports failed said {out!r}"
 
 
 def test_a_standby_that_is_not_ready_in_time_is_dropped(monkeypatch):
@@ -83,11 +115,13 @@ def test_a_standby_that_is_not_ready_in_time_is_dropped(monkeypatch):
 
 
 @pytest.mark.parametrize("answer", ["not json", "", '{"something": 1}'])
-def test_a_standby_that_answers_nonsense_or_dies_is_dropped(answer):
+def test_a_standby_that_answers_nonsense_or_dies_once_asked_is_the_reports_failure(answer):
+    """Not a reason to build the report again: the standby may have logged part of it."""
     standby = fake(READY + f"print({answer!r}, flush=True)")
-    with pytest.raises(StandbyLost):
+    with pytest.raises(ReportFailed, match="the report's process"):
         standby.report("sqlite:///x.db", "qlambda", "run", Path("out"))
     standby.close()
+    assert standby.proc.returncode is not None, "the standby must be stopped"
 
 
 def test_a_report_that_fails_in_the_standby_is_its_one_line():

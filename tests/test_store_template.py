@@ -111,3 +111,21 @@ def test_another_version_has_another_template(monkeypatch, cache):
     monkeypatch.setattr(store_template, "_version", lambda name: "9.9")
     assert store_template.template_path() != here and \
         store_template.template_path().parent == here.parent
+
+
+def test_a_template_from_another_schema_is_replaced(tmp_path, cache):
+    """One that looks migrated but that MLflow refuses to open (another schema version)."""
+    make(tmp_path / "a" / "mlflow.db")
+    template = store_template.template_path()
+    con = sqlite3.connect(template)
+    with con:
+        con.execute("UPDATE alembic_version SET version_num = 'not-a-revision'")
+    con.close()
+    path = make(tmp_path / "b" / "mlflow.db")
+    assert MlflowClient(tracking_uri=vocab.sqlite_uri(path)).get_experiment("0").name == "Default"
+    con = sqlite3.connect(template)
+    try:
+        kept = con.execute("SELECT version_num FROM alembic_version").fetchall()
+    finally:
+        con.close()
+    assert kept != [("not-a-revision",)], "the refused template was not replaced"

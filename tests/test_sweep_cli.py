@@ -150,8 +150,8 @@ def test_user_config_dir_adds_presets(tmp_path, capsys, monkeypatch):
 
 
 def test_the_command_exits_normally_under_a_profiler(tmp_path):
-    """The sweep skips the interpreter's teardown (jobs.cli.exit_now), but not under cProfile
-    or coverage, which write their data then."""
+    """The sweep skips the last garbage collection at exit (jobs.cli.exit_fast), and nothing
+    else: cProfile and coverage write their data at exit."""
     out = tmp_path / "sweep.prof"
     proc = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(out), "-m",
                            "jobs.sweep", "--help"], cwd=tmp_path, env=subprocess_env(),

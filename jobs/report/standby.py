@@ -3,7 +3,7 @@ the sweep runs.
 
 The report is the sweep's last step, and it began with 2.3 s of imports (pandas, matplotlib,
 scipy.stats) on one core while the other idled. So ``python -m jobs.sweep`` starts the
-report's process (``python -m jobs.report.standby_serve``) as soon as its config is valid.
+report's process (``jobs.report.standby_serve``) as soon as its config is valid.
 That process imports the report wing in a thread at the lowest CPU priority (nice 19: on
 Linux a thread's own), so the imports take what the sweep's start leaves idle and next to
 nothing from the runs, while its main thread, at normal priority, waits. Once the runs are
@@ -14,30 +14,33 @@ Wire protocol (one JSON object a line): the process prints ``{"ready": true}`` o
 report wing is imported; it reads one request, ``{"tracking_uri", "experiment",
 "parent_run_id", "out_dir"}``, and answers ``{"echo": text}`` or ``{"error": one line}``.
 End of stdin (the sweep stopped) ends it. A standby that is not ready when asked (a busy
-machine starved its imports) or that fails is dropped, and the sweep builds the report
-itself, as before: the standby only ever saves time.
+machine starved its imports) or is gone is dropped, and the sweep builds the report itself,
+as before; one that fails once asked is the report's failure (a warning), since it may have
+logged part of the report already.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
-import os
 import select
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-READY_WAIT_S = 5.0  # how long a report waits for a standby still importing
+READY_WAIT_S = 2.0  # how long a report waits for a standby still importing (about what
+# importing the report wing here would take: a busy machine starves a nice-19 import)
 
 
 class StandbyLost(RuntimeError):
-    """The standby cannot build the report (not ready, gone, or it answered nonsense)."""
+    """The standby cannot build the report (not ready, or gone before it was asked): the
+    sweep builds it."""
 
 
 class ReportFailed(RuntimeError):
-    """The report itself failed in the standby: the message is its one line."""
+    """The report failed in the standby, or the standby failed once asked: the message is
+    one line."""
 
 
 class Standby:
@@ -45,7 +48,9 @@ class Standby:
 
     def __init__(self, proc: subprocess.Popen):
         self.proc = proc
-        self.ready = False
+        self.ready = False  # it said so: the report wing is imported
+        self.asked = False  # a request went out: from then on it is the standby's report
+        self.answered = False
 
     @classmethod
     def start(cls) -> Standby | None:
@@ -53,21 +58,24 @@ class Standby:
         thread's priority is the process's) or could not start."""
         if not sys.platform.startswith("linux"):
             return None
-        root = str(Path(__file__).resolve().parents[2])  # the jobs package's own checkout
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-            p for p in (root, os.environ.get("PYTHONPATH")) if p))
+        # jobs.report.standby_serve's main, from wherever the sweep's own jobs/ is found,
+        # else from this checkout (appended last to sys.path: it shadows nothing)
+        root = str(Path(__file__).resolve().parents[2])
+        bootstrap = ("import sys; sys.path.append(sys.argv[1]); "
+                     "from jobs.report.standby_serve import main; main()")
         try:
-            proc = subprocess.Popen([sys.executable, "-m", "jobs.report.standby_serve"],
-                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
-                                    text=True, bufsize=1)
+            proc = subprocess.Popen([sys.executable, "-c", bootstrap, root],
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                    bufsize=1)
         except OSError:
             return None
         return cls(proc)
 
     def report(self, tracking_uri: str, experiment: str, parent_run_id: str,
                out_dir: Path) -> str:
-        """The report built in the standby: what it printed. ReportFailed if the report
-        failed; StandbyLost if the standby could not build it (the caller builds it)."""
+        """The report built in the standby: what it printed. StandbyLost if the standby is
+        not ready or gone before it is asked (the caller builds the report); ReportFailed if
+        the report failed, or the standby did once asked."""
         if not self._wait_ready():
             raise StandbyLost("the report's standby was not ready")
         request = {"tracking_uri": tracking_uri, "experiment": experiment,
@@ -75,16 +83,30 @@ class Standby:
         try:
             self.proc.stdin.write(json.dumps(request) + "\n")
             self.proc.stdin.close()
-            answer = json.loads(self.proc.stdout.readline() or "null")
-        except (OSError, ValueError) as exc:
-            raise StandbyLost(f"the report's standby failed: {exc}") from exc
-        if not isinstance(answer, dict) or not ({"echo", "error"} & answer.keys()):
-            raise StandbyLost(f"the report's standby answered {answer!r}")
+        except OSError as exc:
+            raise StandbyLost(f"the report's standby is gone: {exc}") from exc
+        self.asked = True
+        answer = self._answer()
+        self.answered = True
         if "error" in answer:
             raise ReportFailed(str(answer["error"]))
         return str(answer["echo"])
 
+    def _answer(self) -> dict:
+        """The standby's answer to the request. Any failure now is the report's (ReportFailed),
+        not a reason to build it again: the standby may have logged it, or re-timed runs."""
+        try:
+            answer = json.loads(self.proc.stdout.readline() or "null")
+        except (OSError, ValueError) as exc:
+            raise ReportFailed(f"the report's process failed: {exc}") from exc
+        if not isinstance(answer, dict) or not ({"echo", "error"} & answer.keys()):
+            code = self.proc.poll()
+            raise ReportFailed("the report's process " + (
+                f"exited {code}" if code is not None else f"answered {answer!r}"))
+        return answer
+
     def _wait_ready(self) -> bool:
+        """Whether the standby is ready (has said so), waiting READY_WAIT_S at most."""
         deadline = time.monotonic() + READY_WAIT_S
         while not self.ready:
             left = deadline - time.monotonic()
@@ -100,12 +122,14 @@ class Standby:
         return True
 
     def close(self) -> None:
-        """Stop the standby (done, or never asked): end of its stdin, which ends one that is
-        ready at once; one still importing is killed."""
+        """Stop the standby. One that is ready and not asked ends at the end of its stdin,
+        one that answered ends by itself; one still importing, or interrupted building the
+        report (Ctrl-C in the sweep), is killed at once."""
         with contextlib.suppress(OSError):
             self.proc.stdin.close()
+        ends_itself = self.answered or (self.ready and not self.asked)
         try:
-            self.proc.wait(timeout=2.0 if self.ready else 0)
+            self.proc.wait(timeout=2.0 if ends_itself else 0)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()

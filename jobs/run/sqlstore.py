@@ -19,6 +19,7 @@ tracking server, another database) goes through the client API.
 from __future__ import annotations
 
 import math
+import os
 import uuid
 from collections.abc import Iterable, Sequence
 from typing import Any, NamedTuple
@@ -48,6 +49,15 @@ def sql_store(client) -> Any | None:
     if not isinstance(store, SqlAlchemyStore) or getattr(store, "db_type", None) != SQLITE:
         return None
     return store
+
+
+def dispose_engines(path) -> None:
+    """Close every connection MLflow's SQL stores in this process hold on the SQLite file
+    ``path`` (MLflow keeps one engine per database URI for the process's life)."""
+    for engine in list(getattr(SqlAlchemyStore, "_engine_map", {}).values()):
+        database = getattr(getattr(engine, "url", None), "database", None)
+        if database and os.path.abspath(database) == os.path.abspath(path):
+            engine.dispose()
 
 
 class SqlWriter:

@@ -21,6 +21,7 @@ import contextlib
 import os
 import shutil
 import sqlite3
+import tempfile
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
@@ -31,6 +32,7 @@ DEFAULT_EXPERIMENT_ID = 0  # MLflow's "Default": made by the store when missing
 
 
 def cache_dir() -> Path:
+    """Where templates are kept: $QLAMBDA_STORE_CACHE, else the user's cache folder."""
     own = os.environ.get("QLAMBDA_STORE_CACHE")
     if own:
         return Path(own)
@@ -70,7 +72,10 @@ def keep_as_template(store: Path, template: Path) -> None:
     """Save a just-migrated, closed ``store`` as ``template``, atomically (two processes
     saving at once: the last rename wins, and both files are whole)."""
     template.parent.mkdir(parents=True, exist_ok=True)
-    partial = template.with_name(f"{template.name}.{os.getpid()}.part")
+    handle, name = tempfile.mkstemp(prefix=f"{template.name}.", suffix=".part",
+                                    dir=template.parent)  # unique even across containers
+    os.close(handle)
+    partial = Path(name)
     try:
         shutil.copyfile(store, partial)
         con = sqlite3.connect(partial)
@@ -90,7 +95,7 @@ def _is_migrated(path: Path) -> bool:
     """A store MLflow's migrations made: its alembic version recorded (an empty file is an
     empty SQLite database, on which MLflow would simply migrate, every time)."""
     try:
-        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        con = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
         try:
             return len(con.execute("SELECT version_num FROM alembic_version").fetchall()) == 1
         finally:

@@ -125,12 +125,13 @@ def _open_new_store(path: Path) -> None:
     template's copy it checks them and adds the Default experiment."""
     from mlflow.tracking import MlflowClient
 
-    from jobs.run.sqlstore import sql_store
+    from jobs.run.sqlstore import dispose_engines, sql_store
 
     _enable_wal(path)
-    store = sql_store(MlflowClient(tracking_uri=vocab.sqlite_uri(path)))
-    if store is not None:
-        store.engine.dispose()  # closing the last connection folds the WAL into the file
+    try:
+        sql_store(MlflowClient(tracking_uri=vocab.sqlite_uri(path)))  # migrated, or checked
+    finally:  # opened or refused: closing the last connection folds the WAL into the file,
+        dispose_engines(path)  # and a later store on this path must not reuse a stale one
 
 
 def _remove_sqlite(path: Path) -> None:
