@@ -67,11 +67,13 @@ def exit_fast(code: int) -> NoReturn:
 
 
 def close_sqlite_engines() -> None:
-    """Dispose of every engine MLflow's SQL stores opened in this process (if any)."""
-    module = sys.modules.get("mlflow.store.tracking.sqlalchemy_store")
-    engines = getattr(getattr(module, "SqlAlchemyStore", None), "_engine_map", {})
-    for engine in list(engines.values()):
-        try:
-            engine.dispose()
-        except Exception:  # noqa: BLE001 - closing at exit: nothing left to tell
-            pass
+    """Close MLflow's SQL engines of this process (jobs.run.sqlstore.dispose_engines), if
+    jobs.run.sqlstore, through which the commands open them, is loaded: importing it here
+    would import MLflow."""
+    sqlstore = sys.modules.get("jobs.run.sqlstore")
+    if sqlstore is None:
+        return
+    try:
+        sqlstore.dispose_engines()
+    except Exception:  # noqa: BLE001 - closing at exit: nothing left to tell
+        pass

@@ -51,12 +51,13 @@ def sql_store(client) -> Any | None:
     return store
 
 
-def dispose_engines(path) -> None:
+def dispose_engines(path=None) -> None:
     """Close every connection MLflow's SQL stores in this process hold on the SQLite file
-    ``path`` (MLflow keeps one engine per database URI for the process's life)."""
+    ``path``, or on any database (None). MLflow keeps one engine per database URI for the
+    process's life; closing a file's last connection folds its WAL into it."""
     for engine in list(getattr(SqlAlchemyStore, "_engine_map", {}).values()):
         database = getattr(getattr(engine, "url", None), "database", None)
-        if database and os.path.abspath(database) == os.path.abspath(path):
+        if path is None or (database and os.path.abspath(database) == os.path.abspath(path)):
             engine.dispose()
 
 

@@ -60,7 +60,7 @@ def make_store(fresh: Path, open_store: Callable[[Path], None]) -> None:
             open_store(fresh)
             return
         except Exception:  # noqa: BLE001 - a broken or foreign template: migrate instead
-            _remove_sqlite(fresh)
+            remove_sqlite(fresh)
             with contextlib.suppress(OSError):
                 template.unlink()
     open_store(fresh)
@@ -88,7 +88,7 @@ def keep_as_template(store: Path, template: Path) -> None:
             con.close()
         os.replace(partial, template)
     finally:
-        _remove_sqlite(partial)
+        remove_sqlite(partial)
 
 
 def _is_migrated(path: Path) -> bool:
@@ -111,6 +111,7 @@ def _version(name: str) -> str:
         return "none"
 
 
-def _remove_sqlite(path: Path) -> None:
+def remove_sqlite(path: Path) -> None:
+    """The SQLite file ``path`` and its WAL and shared-memory files, where they are."""
     for part in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
         part.unlink(missing_ok=True)

@@ -109,7 +109,7 @@ def _create_sqlite_store(path: Path) -> None:
     _quiet_mlflow()
     path.parent.mkdir(parents=True, exist_ok=True)
     fresh = path.with_name(f"{path.name}.{os.getpid()}.new")
-    _remove_sqlite(fresh)  # left by a creation that died
+    store_template.remove_sqlite(fresh)  # left by a creation that died
     try:
         store_template.make_store(fresh, _open_new_store)
         try:
@@ -117,7 +117,7 @@ def _create_sqlite_store(path: Path) -> None:
         except FileExistsError:
             pass
     finally:
-        _remove_sqlite(fresh)
+        store_template.remove_sqlite(fresh)
 
 
 def _open_new_store(path: Path) -> None:
@@ -132,11 +132,6 @@ def _open_new_store(path: Path) -> None:
         sql_store(MlflowClient(tracking_uri=vocab.sqlite_uri(path)))  # migrated, or checked
     finally:  # opened or refused: closing the last connection folds the WAL into the file,
         dispose_engines(path)  # and a later store on this path must not reuse a stale one
-
-
-def _remove_sqlite(path: Path) -> None:
-    for part in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
-        part.unlink(missing_ok=True)
 
 
 def resolve_uri(opts: TrackingOptions, cwd: str | os.PathLike | None = None) -> tuple[str, Path]:
