@@ -5,7 +5,6 @@ Maze ``index`` of a set is drawn from its own stream ``(seed, index)``, so any o
 rebuilt alone (as a Ray worker does) and equals the one in ``generate_mazes``.
 """
 
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -110,10 +109,10 @@ def generate_maze(index: int, size: int = 100, blocked: float = 0.2, seed: int =
     rng = np.random.default_rng([seed, index])
     for _ in range(MAX_DRAWS):
         grid = _draw_grid(rng, size, blocked, start, goal)
-        length = shortest_path(grid, start, goal)
+        next_state = _next_state_table(grid)
+        length = _bfs_distance(next_state, start[0] * size + start[1], goal[0] * size + goal[1])
         if length is not None:
-            return Maze(grid, start, goal, length, size, blocked, seed, index,
-                        _next_state_table(grid))
+            return Maze(grid, start, goal, length, size, blocked, seed, index, next_state)
     raise ValueError(
         f"no solvable {size}x{size} maze with blocked={blocked} in {MAX_DRAWS} draws "
         f"(seed={seed}, index={index}): lower `blocked`"
@@ -149,38 +148,51 @@ def _draw_grid(rng, size, blocked, start, goal):
     """Outer wall plus round(blocked * inner fields) blocked inner fields, never S or G."""
     grid = np.zeros((size, size), dtype=bool)
     grid[0, :] = grid[-1, :] = grid[:, 0] = grid[:, -1] = True
-    inner = [(r, c) for r in range(1, size - 1) for c in range(1, size - 1)
-             if (r, c) != start and (r, c) != goal]
-    n_blocked = min(round(blocked * (size - 2) ** 2), len(inner))
-    for k in rng.choice(len(inner), size=n_blocked, replace=False):
-        grid[inner[k]] = True
+    # the inner fields in row-major order without S and G: the draw indexes this list
+    rows, cols = np.divmod(np.arange((size - 2) ** 2), size - 2)
+    rows, cols = rows + 1, cols + 1
+    keep = ~(((rows == start[0]) & (cols == start[1])) | ((rows == goal[0]) & (cols == goal[1])))
+    rows, cols = rows[keep], cols[keep]
+    n_blocked = min(round(blocked * (size - 2) ** 2), len(rows))
+    chosen = rng.choice(len(rows), size=n_blocked, replace=False)
+    grid[rows[chosen], cols[chosen]] = True
     return grid
 
 
 def shortest_path(grid: np.ndarray, start, goal) -> int | None:
     """Fewest moves from start to goal through free fields (BFS), or None if unreachable."""
     size = grid.shape[0]
-    dist = {tuple(start): 0}
-    frontier = deque([tuple(start)])
-    while frontier:
-        cell = frontier.popleft()
-        if cell == tuple(goal):
-            return dist[cell]
-        for dr, dc in ACTIONS:
-            nxt = (cell[0] + dr, cell[1] + dc)
-            if 0 <= nxt[0] < size and 0 <= nxt[1] < size and not grid[nxt] and nxt not in dist:
-                dist[nxt] = dist[cell] + 1
-                frontier.append(nxt)
-    return None
+    return _bfs_distance(_next_state_table(grid), start[0] * size + start[1],
+                         goal[0] * size + goal[1])
+
+
+def _bfs_distance(next_state: np.ndarray, start: int, goal: int) -> int | None:
+    """BFS over the move table a level at a time (a blocked move stays put, so it is never
+    new): the number of levels to reach ``goal``, or None."""
+    reached = np.zeros(len(next_state), dtype=bool)
+    reached[start] = True
+    frontier = np.array([start])
+    moves = 0
+    while not reached[goal]:
+        candidates = next_state[frontier].ravel()
+        frontier = np.unique(candidates[~reached[candidates]])
+        if frontier.size == 0:
+            return None
+        reached[frontier] = True
+        moves += 1
+    return moves
 
 
 def _next_state_table(grid: np.ndarray) -> np.ndarray:
+    """int64 (size * size, 4): the field each action leads to; off the grid or into a
+    blocked field the agent stays put."""
     size = grid.shape[0]
+    rows, cols = np.divmod(np.arange(size * size), size)
     table = np.empty((size * size, len(ACTIONS)), dtype=np.int64)
-    for r in range(size):
-        for c in range(size):
-            for a, (dr, dc) in enumerate(ACTIONS):
-                nr, nc = r + dr, c + dc
-                ok = 0 <= nr < size and 0 <= nc < size and not grid[nr, nc]
-                table[r * size + c, a] = nr * size + nc if ok else r * size + c
+    for a, (dr, dc) in enumerate(ACTIONS):
+        to_row, to_col = rows + dr, cols + dc
+        inside = (to_row >= 0) & (to_row < size) & (to_col >= 0) & (to_col < size)
+        free = inside.copy()
+        free[inside] = ~grid[to_row[inside], to_col[inside]]
+        table[:, a] = np.where(free, to_row * size + to_col, rows * size + cols)
     return table

@@ -1,7 +1,12 @@
 """The paper's random mazes: shape, blocking, solvability, reproducibility, bad requests."""
 
+import hashlib
+from collections import deque
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import qlambda
 from qlambda.maze import shortest_path
@@ -38,6 +43,43 @@ def test_shortest_path_is_a_bfs_distance():
     assert shortest_path(grid, (1, 1), (3, 1)) == 6
     grid[2, 3] = True
     assert shortest_path(grid, (1, 1), (3, 1)) is None
+
+
+def _textbook_bfs(grid, start, goal):
+    """A cell-by-cell BFS with a queue, as in any textbook: what shortest_path must equal."""
+    size = grid.shape[0]
+    dist, queue = {start: 0}, deque([start])
+    while queue:
+        cell = queue.popleft()
+        if cell == goal:
+            return dist[cell]
+        for dr, dc in ((-1, 0), (0, 1), (1, 0), (0, -1)):
+            nxt = (cell[0] + dr, cell[1] + dc)
+            if 0 <= nxt[0] < size and 0 <= nxt[1] < size and not grid[nxt] and nxt not in dist:
+                dist[nxt] = dist[cell] + 1
+                queue.append(nxt)
+    return None
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1, 9).flatmap(lambda n: st.tuples(
+    st.lists(st.lists(st.booleans(), min_size=n, max_size=n), min_size=n, max_size=n),
+    st.tuples(st.integers(0, n - 1), st.integers(0, n - 1)),
+    st.tuples(st.integers(0, n - 1), st.integers(0, n - 1)))))
+def test_shortest_path_equals_a_textbook_bfs_on_any_grid(case):
+    rows, start, goal = case
+    grid = np.array(rows, dtype=bool)
+    assert shortest_path(grid, start, goal) == _textbook_bfs(grid, start, goal), (
+        f"start {start}, goal {goal}, grid\n{grid.astype(int)}")
+
+
+def test_the_mazes_are_the_ones_drawn_before(paper_mazes):
+    # pinned (sha256 of the packed grids): every recorded result depends on the draw, so
+    # the order in which inner fields are indexed must never change with the code around it
+    digests = [hashlib.sha256(np.packbits(paper_mazes[i].grid).tobytes()).hexdigest()[:16]
+               for i in (0, 7, 19)]
+    assert digests == ["e96856f28cde2185", "95d788217182dbff", "f80a3c8123390e0d"]
+    assert qlambda.generate_maze(3, size=20, blocked=0.3, seed=4).shortest_path == 34
 
 
 def test_next_state_table_follows_the_paper_moves():
