@@ -54,17 +54,20 @@ def modules(learners: Learners = None) -> dict[str, tuple[str, dict]]:
 
 
 def warm_up(learners: Learners = None, *, step_api: bool = True,
-            progress: Callable[[str], None] | None = None) -> float:
+            progress: Callable[[str], None] | None = None, load: bool = True) -> float:
     """Compile or load the kernels of `learners` (names, or (name, options) pairs; every
     learner if None): each one's whole-run kernel, and with step_api its step, replay,
     settle and the maze walk too. Returns the seconds spent compiling or waiting for
-    another process's compile (0 when everything loaded); `progress` hears of either."""
+    another process's compile (0 when everything loaded); `progress` hears of either.
+    ``load=False`` is for a process that only makes sure the disk cache holds them (a
+    sweep's driver, whose actors load them): kernels already cached are not loaded here."""
     pending = {m: v for m, v in kernel_modules(learners).items()
                if (m.__name__, step_api) not in _warm}
     if not pending:
         return 0.0
     if all(_cache.is_cached(fn) for m in pending for fn in _entry_points(m, step_api)):
-        _exercise_all(pending, step_api)  # loading: well under a second, no lock needed
+        if load:  # loading: well under a second, no lock needed
+            _exercise_all(pending, step_api)
         return 0.0
     started = time.perf_counter()
 

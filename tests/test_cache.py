@@ -26,11 +26,12 @@ from qlambda import _cache
 # count of cache hits and misses for that kernel, and warm_up's seconds spent compiling.
 PROBE = """
 import json, sys, time
+LOAD = True
 started = time.perf_counter()
 import qlambda
 from qlambda import loop
 from qlambda.learners import q
-spent = qlambda.warm_up([("q", {})], step_api=False,
+spent = qlambda.warm_up([("q", {})], step_api=False, load=LOAD,
                         progress=lambda line: print(line, file=sys.stderr, flush=True))
 run_block = loop.kernels(q).run_block
 print(json.dumps(dict(
@@ -104,6 +105,11 @@ def test_a_second_install_of_the_same_code_loads_the_kernels_the_first_compiled(
         f"{cold['seconds']:.1f} s, second {warm['seconds']:.1f} s)\n{warm['stderr']}")
     assert warm["spent"] == 0.0, f"warm_up reports {warm['spent']:.2f} s compiling on a hit"
     assert warm["cache"] == cold["cache"], "the two installs use different kernel folders"
+    # a sweep's driver only makes sure the cache holds the kernels: it does not load them
+    check = run_python(PROBE.replace("LOAD = True", "LOAD = False"), second, cache, tmp_path,
+                       "a check without loading")
+    assert (check["hits"], check["misses"], check["spent"]) == (0, 0, 0.0), (
+        f"warm_up(load=False) on a warm cache loaded or compiled q's kernel: {check}")
     for site in (first, second):
         written = [str(p) for p in site.rglob("*") if p.suffix in (".nbi", ".nbc")]
         assert not written, f"kernels were written into the install {site}: {written[:5]}"

@@ -43,8 +43,9 @@ def test_a_kernel_that_does_not_compile_in_the_driver_is_one_line_and_exit_3(
 
 
 def test_the_driver_says_it_compiles_and_how_long(monkeypatch, capsys):
-    def slow(learners, *, step_api, progress):
+    def slow(learners, *, step_api, progress, load):
         assert step_api is False, "the sweep needs the whole-run kernels only"
+        assert load is False, "the driver runs no kernel: cached ones are not loaded in it"
         progress("compiling kernels (once per code version): q, fast, pw")
         return 41.2
 

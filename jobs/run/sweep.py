@@ -174,7 +174,8 @@ def compile_kernels(learners, stream=None) -> float:
         said.append(message)
 
     try:
-        seconds = qlambda.warm_up(learners, step_api=False, progress=progress)
+        # load=False: the driver runs no kernel, and loading cached ones costs it 0.6 CPU-s
+        seconds = qlambda.warm_up(learners, step_api=False, progress=progress, load=False)
     except qlambda.KernelCompileError as exc:
         if said:
             print(file=stream, flush=True)
