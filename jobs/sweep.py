@@ -116,18 +116,6 @@ def _main(argv: list[str]) -> int:
     if args.help:
         print(USAGE, end="")
         return 0
-    # The report's standby (jobs.report.standby) starts first: its imports then use the
-    # second core while this process composes the config (about 0.8 s, one core busy). A
-    # config that wants no report (report=false, --dry-run, bad input) ends it at once.
-    standby = None if args.cfg or args.dry_run else Standby.start()
-    try:
-        return _compose_and_run(args, standby)
-    finally:
-        if standby is not None:
-            standby.close()
-
-
-def _compose_and_run(args: Args, standby: Standby | None) -> int:
     cfg = compose_config(args.overrides, args.config_dir, with_hydra=args.cfg in ("hydra", "all"))
     if args.cfg:
         return print_cfg(cfg, args.cfg)
@@ -137,16 +125,18 @@ def _compose_and_run(args: Args, standby: Standby | None) -> int:
     if args.debug:
         config["debug"] = True
     sweep = parse_sweep(config)
-    if standby is not None and (not sweep.report or sweep.dry_run):
-        standby.close()
-        standby = None
     # The run and report wings are imported once the config is valid: --help, --cfg and bad
     # input answer in about 1 s, without the wings' 4 s of imports (python -X importtime:
     # mlflow 1.6 s, scipy.stats 1.1 s, matplotlib 0.9 s, ray 0.4 s). The report wing's are
-    # done meanwhile in the standby, at the lowest priority.
-    from jobs.run.sweep import run_sweep
+    # done meanwhile in a process of its own, at the lowest priority (jobs.report.standby).
+    standby = Standby.start() if sweep.report and not sweep.dry_run else None
+    try:
+        from jobs.run.sweep import run_sweep
 
-    return run_sweep(sweep, then=lambda done: report_step(done, standby))
+        return run_sweep(sweep, then=lambda done: report_step(done, standby))
+    finally:
+        if standby is not None:
+            standby.close()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -150,38 +150,3 @@ def test_the_sweep_builds_the_report_itself_when_its_standby_is_lost(recorded, m
     err = capsys.readouterr().err
     assert "warning: the Table 1 report failed: the store is gone" in err, err
     assert len(built) == 1, "a report that failed in the standby is not built twice"
-
-
-class Recording:
-    """A stand-in for Standby that notes when the sweep ends it."""
-
-    def __init__(self):
-        self.closed = False
-
-    def close(self) -> None:
-        self.closed = True
-
-
-@pytest.mark.parametrize("overrides,wanted", [
-    ([], True), (["report=false"], False), (["dry_run=true"], False),
-    (["maze.count=oops"], False)])
-def test_the_standby_starts_before_the_config_and_ends_when_no_report_is_wanted(
-        monkeypatch, overrides, wanted):
-    started, handed = [], []
-    monkeypatch.setattr(sweep_mod.Standby, "start",
-                        classmethod(lambda cls: started.append(Recording()) or started[-1]))
-
-    def run_sweep(sweep, then):
-        handed.append(not started[0].closed)
-        return 0
-
-    monkeypatch.setattr(driver, "run_sweep", run_sweep)
-    sweep_mod.main(["experiment=smoke", *overrides])
-    assert len(started) == 1, "the standby starts before the config is composed"
-    assert handed == ([True] if wanted else [] if "maze.count=oops" in overrides else [False]), (
-        f"{overrides}: the sweep must get a live standby only when it builds the report")
-    assert started[0].closed, "the standby always ends with the command"
-    for flag in (["--dry-run"], ["--cfg", "job"], ["--help"]):
-        started.clear()
-        sweep_mod.main(["experiment=smoke", *flag])
-        assert not started, f"{flag}: no report, so no standby is started"

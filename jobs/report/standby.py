@@ -3,8 +3,7 @@ the sweep runs.
 
 The report is the sweep's last step, and it began with 2.3 s of imports (pandas, matplotlib,
 scipy.stats) on one core while the other idled. So ``python -m jobs.sweep`` starts the
-report's process (``jobs.report.standby_serve``) first thing, before it composes the config
-(which wants no report: ``report=false``, a dry run, bad input, ends it at once).
+report's process (``jobs.report.standby_serve``) as soon as its config is valid.
 That process imports the report wing in a thread at the lowest CPU priority (nice 19: on
 Linux a thread's own), so the imports take what the sweep's start leaves idle and next to
 nothing from the runs, while its main thread, at normal priority, waits. Once the runs are
