@@ -110,7 +110,7 @@ def generate_maze(index: int, size: int = 100, blocked: float = 0.2, seed: int =
     for _ in range(MAX_DRAWS):
         grid = _draw_grid(rng, size, blocked, start, goal)
         next_state = _next_state_table(grid)
-        length = _bfs_distance(next_state, start[0] * size + start[1], goal[0] * size + goal[1])
+        length = _moves_between(next_state, size, start, goal)
         if length is not None:
             return Maze(grid, start, goal, length, size, blocked, seed, index, next_state)
     raise ValueError(
@@ -161,14 +161,13 @@ def _draw_grid(rng, size, blocked, start, goal):
 
 def shortest_path(grid: np.ndarray, start, goal) -> int | None:
     """Fewest moves from start to goal through free fields (BFS), or None if unreachable."""
-    size = grid.shape[0]
-    return _bfs_distance(_next_state_table(grid), start[0] * size + start[1],
-                         goal[0] * size + goal[1])
+    return _moves_between(_next_state_table(grid), grid.shape[0], start, goal)
 
 
-def _bfs_distance(next_state: np.ndarray, start: int, goal: int) -> int | None:
+def _moves_between(next_state: np.ndarray, size: int, start, goal) -> int | None:
     """BFS over the move table a level at a time (a blocked move stays put, so it is never
-    new): the number of levels to reach ``goal``, or None."""
+    new): the number of levels from cell ``start`` to cell ``goal``, or None."""
+    start, goal = start[0] * size + start[1], goal[0] * size + goal[1]
     reached = np.zeros(len(next_state), dtype=bool)
     reached[start] = True
     frontier = np.array([start])
