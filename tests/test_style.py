@@ -4,15 +4,19 @@ import ast
 import pathlib
 import shutil
 import subprocess
+import sys
 
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+# the test extra installs ruff beside this interpreter: found there even when the venv's
+# bin/ is not on PATH (pytest started as venv/bin/pytest)
+RUFF = shutil.which("ruff", path=str(pathlib.Path(sys.executable).parent)) or shutil.which("ruff")
 
 
-@pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff is installed by the test extra")
+@pytest.mark.skipif(RUFF is None, reason="ruff is installed by the test extra")
 def test_ruff_is_clean():
-    out = subprocess.run(["ruff", "check", "qlambda", "jobs", "tests"], cwd=ROOT,
+    out = subprocess.run([RUFF, "check", "qlambda", "jobs", "tests"], cwd=ROOT,
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
 
