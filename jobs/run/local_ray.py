@@ -9,14 +9,25 @@ terminal; without it that output stays in the session's logs, ``worker-*.out``/`
 which the sweep names when Ray fails). Measured here (2 cores): ``ray.init`` 1.5 s instead of
 3.6 s, two actors ready 0.9 s later either way, and about 2 CPU-s less.
 
+It also waits for its raylet to register more closely than Ray does: Ray's own wait
+(``GlobalStateAccessor::GetNode``) asks the GCS once a second, and the raylet registers once
+its two agents are up, about 1.2 s after it starts here, so ``ray.init`` slept until the
+next second (``get_node`` took 2.0 s of a 2.7 s ``ray.init``). The lean head asks every
+20 ms first, and a raylet that exits meanwhile fails the start at once.
+
+Its dashboard agent starts minimal (no gRPC or HTTP server: they serve the dashboard's API
+server). Ray passes ``--minimal`` where the dashboard's packages are missing, and finding out
+imported them into the sweep's process (0.4 s of ``ray.init``, before the raylet starts).
+
 ``ray.init`` has no options for these, so the head node is Ray's own ``Node`` with those
-three starts left out, swapped in for the one call (Ray's private API: if it moved, the
+starts left out, swapped in for the one call (Ray's private API: if it moved, the
 plain start). ``cluster.dashboard=true`` keeps Ray's full start; a cluster is never touched.
 """
 
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -55,8 +66,63 @@ def lean_node_class() -> type | None:
         def start_api_server(self, **_: Any) -> None:
             """No dashboard: nothing to serve (Ray's usage statistics are not sent)."""
 
+        def start_raylet(self, *args: Any, **kwargs: Any) -> None:
+            with _minimal_agent():
+                super().start_raylet(*args, **kwargs)
+
+        def start_ray_processes(self) -> None:
+            super().start_ray_processes()
+            await_registration(self)
+
     LeanHead.__name__ = LeanHead.__qualname__ = "LeanHead"
     return LeanHead
+
+
+@contextlib.contextmanager
+def _minimal_agent() -> Iterator[None]:
+    """While this lasts, Ray starts the raylet's dashboard agent with ``--minimal``: Ray's
+    test for the dashboard's packages (``get_dashboard_dependency_error``) says they are
+    missing, without importing them."""
+    utils = ray._private.utils
+    plain = getattr(utils, "get_dashboard_dependency_error", None)
+    if plain is None:  # Ray's private API moved: its own choice
+        yield
+        return
+    utils.get_dashboard_dependency_error = lambda: ImportError("a lean head: no dashboard")
+    try:
+        yield
+    finally:
+        utils.get_dashboard_dependency_error = plain
+
+
+REGISTER_POLL_S = 0.02  # how often the GCS is asked whether the new raylet has registered
+REGISTER_WAIT_S = 30.0  # Ray's own bound (raylet_start_wait_time_s) on that wait
+
+
+def await_registration(node, poll_s: float = REGISTER_POLL_S,
+                       wait_s: float = REGISTER_WAIT_S) -> None:
+    """Return once ``node``'s raylet is an alive node in the GCS, so that Ray's own check,
+    which comes next and polls once a second, finds it at once; raise RuntimeError if the
+    raylet exits first. Anything unexpected (Ray's private API moved, the GCS does not
+    answer) returns: Ray's own wait then decides, as without this."""
+    try:
+        client, node_id = node.get_gcs_client(), node.node_id
+        raylet = node.all_processes["raylet"][0].process
+    except Exception:  # noqa: BLE001 - private API: fall back to Ray's own wait
+        return
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        try:
+            nodes = client.get_all_node_info(timeout=1)
+        except Exception:  # noqa: BLE001
+            return
+        if any(info.node_id.hex() == node_id and info.state == type(info).ALIVE
+               for info in nodes.values()):
+            return
+        code = raylet.poll()
+        if code is not None:
+            raise RuntimeError(f"the raylet exited with code {code} during startup")
+        time.sleep(poll_s)
 
 
 @contextlib.contextmanager
