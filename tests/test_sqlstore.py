@@ -9,6 +9,7 @@ import json
 import math
 import sqlite3
 
+import numpy as np
 import pytest
 from conftest import SMOKE
 
@@ -130,6 +131,33 @@ def test_a_repeated_finish_is_harmless_and_a_changed_param_is_refused(trackers):
     with pytest.raises(MlflowException, match="Changing param values"):
         fast.sql.finish_run(run_id, [], [Param("seed", "999")], [], "FINISHED")
     assert rows(db_path(fast), run_id) == before, "a refused write leaves nothing behind"
+
+
+def test_the_writers_transactions_have_mlflows_sqlite_settings(trackers):
+    """The writer's own transactions set MLflow's per-session pragmas once per connection:
+    every transaction, first or later, runs with them."""
+    _, fast, _ = trackers
+    for _ in range(2):
+        with fast.sql._transaction() as connection:
+            got = [connection.exec_driver_sql(f"PRAGMA {name}").scalar()
+                   for name in ("foreign_keys", "busy_timeout")]
+            assert got == [1, 20000], f"foreign_keys, busy_timeout: {got}"
+
+
+def test_a_metric_series_is_checked_as_mlflow_checks_a_metric(trackers):
+    _, fast, specs = trackers
+    parent = fast.start_parent(name="p", tags={}, params={}, artifacts={})
+    run_id = fast.start_child(specs[0], parent, {})
+    before = rows(db_path(fast), run_id)
+    from mlflow.exceptions import MlflowException
+
+    bad_name = tracking.Series("a//b", np.ones(2), np.arange(2), NOW)
+    with pytest.raises(MlflowException, match="a//b"):
+        fast.sql.finish_run(run_id, [bad_name], [], [], "FINISHED")
+    ragged = tracking.Series("r", np.ones(3), np.arange(2), NOW)
+    with pytest.raises(MlflowException, match="3 values for 2 steps"):
+        fast.sql.finish_run(run_id, [ragged], [], [], "FINISHED")
+    assert rows(db_path(fast), run_id) == before, "a refused series leaves nothing behind"
 
 
 def test_a_deleted_run_or_experiment_is_refused_as_mlflow_refuses_it(trackers):

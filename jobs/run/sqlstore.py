@@ -5,9 +5,14 @@ the experiment and the new run's inputs, ``log_batch`` opens one session each fo
 metrics and tags, ``set_terminated`` loads the whole run back. For a sweep of short runs that
 was most of the orchestration overhead (issue 6). ``SqlWriter`` writes the same rows (a run
 and its tags; then its params, metric history, latest metrics, tags and end status) in one
-transaction per call, through MLflow's own engine, session maker (its SQLite pragmas and
-busy timeout, its error codes, so ``Tracker._retry`` treats failures alike) and table
-definitions, with MLflow's own validation and value sanitizing. For jobs.table1,
+transaction per call, through MLflow's own engine and table definitions, with MLflow's
+SQLite pragmas and busy timeout (set once per connection, where MLflow's session maker
+sets them again for every session), its error codes (so ``Tracker._retry`` treats failures
+alike), its validation and its stand-ins for NaN and infinities. A run's metrics come as
+series (a key, its values and steps: a curve is one), checked as MLflow checks a metric
+once per series, and its history goes in as one prepared statement: Table 1's runs log
+about 300 points each, and an entity, a check and a parameter set a point were most of a
+run's write (8.6 ms a run against 5.8, measured alone). For jobs.table1,
 ``child_runs`` reads a sweep's runs in four queries, and ``curves`` one metric of many runs
 in one core query where the client API has one call per run and metric.
 
@@ -18,26 +23,46 @@ tracking server, another database) goes through the client API.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import uuid
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from typing import Any, NamedTuple
 
+import numpy as np
+import sqlalchemy
+import sqlalchemy.orm
 from mlflow.entities import Metric, Param, Run, RunData, RunInfo, RunTag
 from mlflow.exceptions import MlflowException
-from mlflow.protos.databricks_pb2 import INVALID_PARAMETER_VALUE, RESOURCE_DOES_NOT_EXIST
+from mlflow.protos.databricks_pb2 import (
+    BAD_REQUEST,
+    INTERNAL_ERROR,
+    INVALID_PARAMETER_VALUE,
+    RESOURCE_DOES_NOT_EXIST,
+    TEMPORARILY_UNAVAILABLE,
+)
 from mlflow.store.tracking.dbmodels import models
 from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
 from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME, MLFLOW_USER
 from mlflow.utils.uri import append_to_uri_path
-from mlflow.utils.validation import _validate_batch_log_data, _validate_param_keys_unique
+from mlflow.utils.validation import (
+    _validate_batch_log_data,
+    _validate_metric,
+    _validate_param_keys_unique,
+)
 from sqlalchemy import select
 from sqlalchemy.dialects.sqlite import insert
 
 from jobs import vocab
 
 SQLITE = "sqlite"
+# what MLflow's session maker runs at the start of every SQLite session (mlflow.store.db.utils):
+# each lasts as long as its connection
+SQLITE_PRAGMAS = ("PRAGMA foreign_keys = ON;", "PRAGMA busy_timeout = 20000;",
+                  "PRAGMA case_sensitive_like = true;")
+HISTORY_COLUMNS = ("key", "value", "timestamp", "run_uuid", "step", "is_nan")
+FLOAT_MAX = float(np.finfo(np.float64).max)  # MLflow's stand-in for an infinity
 
 
 def sql_store(client) -> Any | None:
@@ -68,6 +93,37 @@ class SqlWriter:
         self.params, self.metrics = models.SqlParam.__table__, models.SqlMetric.__table__
         self.latest = models.SqlLatestMetric.__table__
         self.experiments = models.SqlExperiment.__table__
+        self._sessions = sqlalchemy.orm.sessionmaker(bind=store.engine)
+        names = [self.metrics.c[column].name for column in HISTORY_COLUMNS]  # KeyError: moved
+        self._insert_history = (f"INSERT OR IGNORE INTO {self.metrics.name} "
+                                f"({', '.join(names)}) VALUES ({', '.join('?' * len(names))})")
+
+    @contextlib.contextmanager
+    def _transaction(self) -> Iterator[Any]:
+        """A connection in one transaction, committed at the end or rolled back: MLflow's
+        managed session (mlflow.store.db.utils), its errors mapped to the same codes."""
+        with self._sessions() as session:
+            try:
+                connection = session.connection()
+                info = connection.connection.info  # lasts as long as the SQLite connection
+                if not info.get("mlflow_pragmas"):
+                    for pragma in SQLITE_PRAGMAS:
+                        connection.exec_driver_sql(pragma)
+                    info["mlflow_pragmas"] = True
+                yield connection
+                session.commit()
+            except MlflowException:
+                session.rollback()
+                raise
+            except sqlalchemy.exc.OperationalError as exc:
+                session.rollback()
+                raise MlflowException(message=exc, error_code=TEMPORARILY_UNAVAILABLE) from exc
+            except sqlalchemy.exc.SQLAlchemyError as exc:
+                session.rollback()
+                raise MlflowException(message=exc, error_code=BAD_REQUEST) from exc
+            except Exception as exc:
+                session.rollback()
+                raise MlflowException(message=exc, error_code=INTERNAL_ERROR) from exc
 
     @classmethod
     def for_client(cls, client) -> SqlWriter | None:
@@ -78,7 +134,7 @@ class SqlWriter:
     def create_run(self, experiment_id: str, tags: dict[str, str], run_name: str) -> str:
         run_id = uuid.uuid4().hex
         rows = {**tags, MLFLOW_RUN_NAME: run_name}
-        with self.store.ManagedSessionMaker(read_only=False) as session:
+        with self._transaction() as session:
             location = self._active_experiment(session, experiment_id)
             session.execute(self.runs.insert().values(
                 run_uuid=run_id, name=run_name, experiment_id=int(experiment_id),
@@ -107,19 +163,54 @@ class SqlWriter:
         return row.artifact_location
 
     # --- the end of a run: log_batch + set_terminated, in one transaction ------------------
-    def finish_run(self, run_id: str, metrics: Sequence, params: Sequence, tags: Sequence,
+    def finish_run(self, run_id: str, series: Sequence, params: Sequence, tags: Sequence,
                    status: str) -> None:
-        """Params, metrics (history and latest), tags and ``status`` with the end time. All
+        """Params, metrics (``series``: each a key, its values and steps and one timestamp,
+        as tracking.Series; history and latest), tags and ``status`` with the end time. All
         or nothing: a run is never left half-logged, and a retry after a failure redoes it."""
-        # each entry as log_batch checks it; its count limits (1,000 metrics a request) are
-        # for request sizes, which one transaction does not have
-        metrics, params, tags = _validate_batch_log_data(list(metrics), list(params), list(tags))
+        history, latest = self._metric_rows(run_id, series)
+        # each param and tag as log_batch checks it; its count limits (1,000 metrics a
+        # request) are for request sizes, which one transaction does not have
+        _, params, tags = _validate_batch_log_data([], list(params), list(tags))
         _validate_param_keys_unique(params)
-        with self.store.ManagedSessionMaker(read_only=False) as session:
+        with self._transaction() as session:
             self._end(session, run_id, status)
             self._insert_params(session, run_id, params)
-            self._insert_metrics(session, run_id, metrics)
+            if history:  # a point logged before is kept once, as MLflow does
+                session.exec_driver_sql(self._insert_history, history)
+                self._update_latest(session, run_id, latest)
             self._upsert_tags(session, run_id, tags)
+
+    @staticmethod
+    def _metric_rows(run_id: str, series: Sequence) -> tuple[list[tuple], list[dict]]:
+        """The history rows (in HISTORY_COLUMNS' order) of every series and each key's latest
+        point, the newest by (step, timestamp, value). A series is checked as MLflow checks
+        a metric (its key, and its first point: the others have that point's types), and
+        stored as MLflow stores a value (NaN as 0 with is_nan; an infinity as the largest
+        float of its sign)."""
+        history: list[tuple] = []
+        latest: dict[str, dict] = {}
+        for s in series:
+            values = np.asarray(s.values, dtype=np.float64)
+            steps = np.asarray(s.steps, dtype=np.int64)
+            if values.ndim != 1 or values.shape != steps.shape:
+                raise MlflowException(f"metric {s.key!r}: {values.size} values for "
+                                      f"{steps.size} steps", INVALID_PARAMETER_VALUE)
+            if not values.size:
+                continue
+            _validate_metric(s.key, float(values[0]), s.timestamp, int(steps[0]))
+            is_nan = np.isnan(values)
+            stored = np.where(is_nan, 0.0, np.clip(values, -FLOAT_MAX, FLOAT_MAX))
+            rows = [(s.key, value, s.timestamp, run_id, step, nan)
+                    for value, step, nan in zip(stored.tolist(), steps.tolist(),
+                                                is_nan.tolist(), strict=True)]
+            history += rows
+            key, value, timestamp, _, step, nan = max(rows, key=lambda r: (r[4], r[2], r[1]))
+            row = {"run_uuid": run_id, "key": key, "value": value, "timestamp": timestamp,
+                   "step": step, "is_nan": nan}
+            if key not in latest or _newer(row, latest[key]):
+                latest[key] = row
+        return history, list(latest.values())
 
     def _end(self, session, run_id: str, status: str) -> None:
         """First, so a missing or deleted run fails the transaction before anything else."""
@@ -151,20 +242,6 @@ class SqlWriter:
                for p in params if p.key not in old]
         if new:
             session.execute(table.insert(), new)
-
-    def _insert_metrics(self, session, run_id: str, metrics: Sequence) -> None:
-        """The history rows (a point logged before is kept once, as MLflow does) and each
-        key's latest value: the newest by (step, timestamp, value)."""
-        if not metrics:
-            return
-        rows = {}
-        for m in metrics:
-            is_nan, value = self.store.sanitize_metric_value(float(m.value))
-            row = {"run_uuid": run_id, "key": m.key, "value": value, "timestamp": m.timestamp,
-                   "step": m.step, "is_nan": is_nan}
-            rows.setdefault((m.key, m.timestamp, m.step, value, is_nan), row)
-        session.execute(self.metrics.insert().prefix_with("OR IGNORE"), list(rows.values()))
-        self._update_latest(session, run_id, rows.values())
 
     def _update_latest(self, session, run_id: str, rows: Iterable[dict]) -> None:
         latest: dict[str, dict] = {}

@@ -19,7 +19,7 @@ import sqlite3
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -296,14 +296,15 @@ class Tracker:
     def _terminate(self, run_id: str, status: str) -> None:
         self._write("set_terminated", self.client.set_terminated, run_id, status)
 
-    def _end_child(self, run_id: str, status: str, metrics=(), params=(), tags=()) -> None:
-        """A child run's last write: its params, metrics and tags, then its end status (on
-        SQLite all in one transaction)."""
+    def _end_child(self, run_id: str, status: str, series=(), params=(), tags=()) -> None:
+        """A child run's last write: its params, metrics (Series) and tags, then its end
+        status (on SQLite all in one transaction)."""
         if self.sql is None:
+            metrics = [m for s in series for m in s.metrics()]
             self._batch(run_id, metrics=metrics, params=params, tags=tags)
             self._terminate(run_id, status)
             return
-        self._write(f"end child run {status}", self.sql.finish_run, run_id, metrics, params,
+        self._write(f"end child run {status}", self.sql.finish_run, run_id, series, params,
                     tags, status)
 
     # --- the parent run (one per sweep invocation) ----------------------------------------
@@ -455,14 +456,14 @@ class Tracker:
         """Log a run's result in one batch (params, scalars, curves) and mark it FINISHED."""
         result = payload["result"]
         now = vocab.now_ms()
-        metrics = [_metric(name, result[field], now, 0)
-                   for name, field in vocab.RESULT_METRICS.items()]
-        metrics.append(_metric(vocab.M_OPTIMUM, payload["optimum"], now, 0))
-        metrics += curve_metrics(result, self.opts.curve_every, spec.monitor_every, now)
+        series = [Series.scalar(name, result[field], now)
+                  for name, field in vocab.RESULT_METRICS.items()]
+        series.append(Series.scalar(vocab.M_OPTIMUM, payload["optimum"], now))
+        series += curve_series(result, self.opts.curve_every, spec.monitor_every, now)
         worker = payload.get("worker") or {}
         tags = {vocab.TAG_WORKER: f"{worker.get('host')}:{worker.get('pid')}",
                 vocab.TAG_ATTEMPTS: str(attempts)}
-        self._end_child(run_id, vocab.FINISHED, metrics=metrics,
+        self._end_child(run_id, vocab.FINISHED, series=series,
                         params=_params(point_params(spec, payload)), tags=_tags(tags))
 
     def fail_child(self, run_id: str, spec: RunSpec, error: str, details: str,
@@ -541,18 +542,36 @@ def curve_indices(n_blocks: int, curve_every: int | None, monitor_every: int) ->
     return idx
 
 
-def curve_metrics(result: dict[str, Any], curve_every: int | None, monitor_every: int,
-                  timestamp: int) -> list:
+class Series(NamedTuple):
+    """One metric's points of a run, logged at one time: a curve, or a scalar at step 0."""
+
+    key: str
+    values: np.ndarray  # float64
+    steps: np.ndarray  # int64, one per value
+    timestamp: int  # ms
+
+    @classmethod
+    def scalar(cls, key: str, value: Any, timestamp: int) -> Series:
+        return cls(key, np.array([float(value)]), np.zeros(1, dtype=np.int64),
+                   timestamp)
+
+    def metrics(self) -> list:
+        """The points as MLflow Metric entities (for the client API)."""
+        return [_metric(self.key, value, self.timestamp, step)
+                for value, step in zip(self.values.tolist(), self.steps.tolist(), strict=True)]
+
+
+def curve_series(result: dict[str, Any], curve_every: int | None, monitor_every: int,
+                 timestamp: int) -> list[Series]:
+    """A run's curves (reward a block, cumulative reward, CPU seconds) at the logged blocks."""
     reward = np.asarray(result["curve"], dtype=np.float64)
     cpu = np.cumsum(np.asarray(result["cpu_curve"], dtype=np.float64))
     cumulative = np.cumsum(reward)
     steps = np.asarray(result["block_ends"], dtype=np.int64)
     idx = curve_indices(len(reward), curve_every, monitor_every)
-    out = []
-    for name, values in ((vocab.C_REWARD, reward), (vocab.C_CUMULATIVE, cumulative),
-                         (vocab.C_CPU, cpu)):
-        out += [_metric(name, values[i], timestamp, int(steps[i])) for i in idx]
-    return out
+    return [Series(name, values[idx], steps[idx], timestamp)
+            for name, values in ((vocab.C_REWARD, reward), (vocab.C_CUMULATIVE, cumulative),
+                                 (vocab.C_CPU, cpu))]
 
 
 def _metric(key: str, value: Any, timestamp: int, step: int):
