@@ -5,8 +5,10 @@ The report is the sweep's last step, and it began with 2.3 s of imports (pandas,
 scipy.stats) on one core while the other idled. So ``python -m jobs.sweep`` starts the
 report's process (``jobs.report.standby_serve``) as soon as its config is valid.
 That process imports the report wing in a thread at the lowest CPU priority (nice 19: on
-Linux a thread's own), so the imports take what the sweep's start leaves idle and next to
-nothing from the runs, while its main thread, at normal priority, waits. Once the runs are
+Linux a thread's own), so the imports take what the sweep's start leaves idle and yield to
+the sweep's own process and Ray's, while its main thread, at normal priority, waits. (Ray
+runs its workers at nice 15, so beside an actor the imports still get about a third of a
+core: their CPU is spent either way, off the path to the first run and the report.) Once the runs are
 recorded, ``Standby.report`` asks it for the report, which it builds exactly as the sweep's
 process would (``jobs.report.table1.report_for_sweep``), and returns what it printed.
 

@@ -19,7 +19,7 @@ import signal
 import sys
 import threading
 
-IMPORT_NICE = 19  # the import thread's priority: idle time only, nearly
+IMPORT_NICE = 19  # the import thread's priority: below everything (Ray's workers: 15)
 POLL_S = 0.2  # how often the main thread looks at stdin while the imports run
 
 
