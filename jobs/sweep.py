@@ -4,7 +4,7 @@ then the report.
 With no arguments it reproduces Table 1 of the paper on this machine (a private local Ray,
 MLflow in ``qlambda-runs/``). This module is the command: it parses the command line,
 composes the config (jobs.run.config), runs the sweep (jobs.run.sweep.run_sweep) and, as its
-last step, builds the report (jobs.report.table1.report_for_sweep), then exits with the
+last step, builds the report (``report_step``), then exits with the
 sweep's code (jobs.errors.cli_errors: one line and the exit code for every error).
 """
 
@@ -81,32 +81,38 @@ def parse_args(argv: list[str]) -> Args:
 
 def report_step(done, standby=None) -> None:
     """The sweep's last step (``report: true``): the report of its parent run, its files under
-    the store dir (the cwd stays clean), built by the standby process when there is one
-    (jobs.report.standby: its imports are done), else here. The runs are recorded: a report
-    that fails is a warning, not the sweep's failure."""
+    the store dir (the cwd stays clean). This process reads the runs and logs the report
+    (jobs.report.tracked: MLflow is imported here already); the standby process builds it
+    when there is one (jobs.report.standby: its imports are done, and MLflow is not among
+    them), else this process. The runs are recorded: a report that fails is a warning, not
+    the sweep's failure."""
     if not done.sweep.report:
         return
     out_dir = done.store_dir / "reports" / done.parent_run_id
     try:
-        shown = _report_in_standby(standby, done, out_dir)
-        if shown is not None:
-            print(shown, end="", file=done.out)
-            return
-        from jobs.report import table1  # see _main: the report wing's imports
+        from jobs.report import tracked
 
-        table1.report_for_sweep(done.tracking_uri, done.experiment, done.parent_run_id,
-                                out_dir=out_dir, echo=done.out)
+        prepared = tracked.prepare(done.tracking_uri, done.experiment, done.parent_run_id,
+                                   out_dir=out_dir)
+        built = _built_in_standby(standby, prepared)
+        if built is None:
+            from jobs.report import table1  # see _main: the report wing's imports
+
+            built = table1.built_for_the_sweep(prepared)
+        text, view = built
+        tracked.log(view)
+        print(text, file=done.out, flush=True)
     except Exception as exc:  # noqa: BLE001 - the runs are recorded; the report is extra
         print(f"{PROG}: warning: the Table 1 report failed: {one_line(exc)}", file=sys.stderr)
 
 
-def _report_in_standby(standby, done, out_dir) -> str | None:
-    """What the standby printed building the report; None without a standby, or with one
-    that could not build it (the report is then built here)."""
+def _built_in_standby(standby, prepared) -> tuple[str, dict] | None:
+    """The report built by the standby: (what to print, what to log); None without a
+    standby, or with one that could not build it (the report is then built here)."""
     if standby is None:
         return None
     try:
-        return standby.report(done.tracking_uri, done.experiment, done.parent_run_id, out_dir)
+        return standby.report(prepared)
     except StandbyLost:
         return None
 

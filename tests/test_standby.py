@@ -1,11 +1,13 @@
-"""The report's standby process (jobs/report/standby.py, standby_serve.py): it builds the
-same report the sweep's own process would, and a standby that is not ready, dies or answers
-nonsense only costs the time it saved -- the sweep then builds the report itself."""
+"""The report's standby process (jobs/report/standby.py, standby_serve.py): from what the
+sweep's process read, it builds the same report the sweep's own process would, without
+importing MLflow; and a standby that is not ready, dies or answers nonsense only costs the
+time it saved -- the sweep then builds the report itself."""
 
 from __future__ import annotations
 
 import dataclasses
 import io
+import json
 import subprocess
 import sys
 import textwrap
@@ -17,7 +19,7 @@ from conftest import SMOKE, subprocess_env
 
 from jobs import sweep as sweep_mod
 from jobs.report import standby as standby_mod
-from jobs.report import table1
+from jobs.report import table1, tracked
 from jobs.report.standby import ReportFailed, Standby, StandbyLost
 from jobs.run import sweep as driver
 from jobs.run.config import load_sweep
@@ -31,6 +33,7 @@ def fake(script: str) -> Standby:
 
 
 READY = 'import json, sys; print(json.dumps({"ready": True}), flush=True); sys.stdin.readline()\n'
+PREPARED = {"a": "prepared report"}  # what a fake standby is handed: anything picklable
 
 
 @pytest.fixture()
@@ -46,22 +49,44 @@ def test_the_standby_builds_the_report_the_sweep_would(recorded, tmp_path, monke
     monkeypatch.setattr(standby_mod, "READY_WAIT_S", 120.0)  # nice 19 on a busy test host
     standby = Standby.start()
     assert standby is not None, "no standby on Linux"
+    prepared = tracked.prepare(recorded.tracking_uri, recorded.experiment,
+                               recorded.parent_run_id, out_dir=tmp_path / "standby")
     try:
-        shown = standby.report(recorded.tracking_uri, recorded.experiment,
-                               recorded.parent_run_id, tmp_path / "standby")
+        shown, view = standby.report(prepared)
     finally:
         standby.close()
     assert standby.proc.returncode == 0, f"the standby exited {standby.proc.returncode}"
     echo = io.StringIO()
-    table1.report_for_sweep(recorded.tracking_uri, recorded.experiment,
-                            recorded.parent_run_id, out_dir=tmp_path / "here", echo=echo)
+    report = table1.report_for_sweep(recorded.tracking_uri, recorded.experiment,
+                                     recorded.parent_run_id, out_dir=tmp_path / "here",
+                                     echo=echo)
     expected = echo.getvalue().replace(str(tmp_path / "here"), str(tmp_path / "standby"))
     assert "claim" in expected, f"the report printed no claims:\n{expected}"
-    assert shown == expected, \
+    assert shown + "\n" == expected, \
         f"the standby printed\n{shown}\n--- where the sweep prints\n{expected}"
     made = sorted(p.name for p in (tmp_path / "standby").iterdir())
     assert made == sorted(p.name for p in (tmp_path / "here").iterdir()), \
         f"the standby wrote {made}"
+    here = table1.log_view(report)
+    same = {k: here[k] for k in ("tracking_uri", "run_id", "tags", "metrics", "table")}
+    assert {k: view[k] for k in same} == json_round_trip(same), \
+        "the standby must hand back what logging the report here writes"
+    assert sorted(Path(f).name for f in view["files"]) == made
+
+
+def json_round_trip(value):
+    return json.loads(json.dumps(value))
+
+
+def test_the_report_wing_imports_no_mlflow():
+    """The point of building in the standby from what the sweep read: MLflow (and pandas,
+    which it imports) stay out of the standby's 4 s of imports."""
+    code = ("import sys, jobs.report.table1, jobs.report.beyond, jobs.report.scale; "
+            "print(sorted(m for m in ('mlflow', 'pandas', 'sqlalchemy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=subprocess_env(), timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", f"the report wing imported {out.stdout.strip()}"
 
 
 def test_a_standby_gets_ready_and_ends_with_its_sweep(monkeypatch):
@@ -108,7 +133,7 @@ def test_a_standby_that_is_not_ready_in_time_is_dropped(monkeypatch):
     standby = fake("import time; time.sleep(60)")
     started = time.monotonic()
     with pytest.raises(StandbyLost, match="not ready"):
-        standby.report("sqlite:///x.db", "qlambda", "run", Path("out"))
+        standby.report(PREPARED)
     standby.close()
     assert time.monotonic() - started < 10, "a standby that is not ready must not be waited for"
     assert standby.proc.returncode is not None, "the standby must be stopped"
@@ -119,7 +144,7 @@ def test_a_standby_that_answers_nonsense_or_dies_once_asked_is_the_reports_failu
     """Not a reason to build the report again: the standby may have logged part of it."""
     standby = fake(READY + f"print({answer!r}, flush=True)")
     with pytest.raises(ReportFailed, match="the report's process"):
-        standby.report("sqlite:///x.db", "qlambda", "run", Path("out"))
+        standby.report(PREPARED)
     standby.close()
     assert standby.proc.returncode is not None, "the standby must be stopped"
 
@@ -127,22 +152,26 @@ def test_a_standby_that_answers_nonsense_or_dies_once_asked_is_the_reports_failu
 def test_a_report_that_fails_in_the_standby_is_its_one_line():
     standby = fake(READY + 'print(json.dumps({"error": "no such run: abc"}), flush=True)')
     with pytest.raises(ReportFailed, match="no such run: abc"):
-        standby.report("sqlite:///x.db", "qlambda", "abc", Path("out"))
+        standby.report(PREPARED)
     standby.close()
 
 
 def test_the_sweep_builds_the_report_itself_when_its_standby_is_lost(recorded, monkeypatch,
                                                                      capsys):
-    built = []
-    monkeypatch.setattr(table1, "report_for_sweep",
-                        lambda *args, **kwargs: built.append((args, kwargs)))
+    built, logged = [], []
+    monkeypatch.setattr(table1, "built_for_the_sweep",
+                        lambda prepared: built.append(prepared) or ("the table", {"v": 1}))
+    monkeypatch.setattr(tracked, "log", logged.append)
     recorded = dataclasses.replace(recorded, sweep=dataclasses.replace(recorded.sweep,
-                                                                       report=True))
+                                                                       report=True),
+                                   out=io.StringIO())
     lost = fake("import sys; sys.exit(1)")
     sweep_mod.report_step(recorded, lost)
     lost.close()
     assert len(built) == 1, "a lost standby's report must be built by the sweep"
-    assert built[0][0][2] == recorded.parent_run_id, built
+    assert built[0].sweep.run_id == recorded.parent_run_id, built
+    assert logged == [{"v": 1}], "the report built here must be logged"
+    assert recorded.out.getvalue() == "the table\n", "what the report prints, once logged"
 
     failing = fake(READY + 'print(json.dumps({"error": "the store is gone"}), flush=True)')
     sweep_mod.report_step(recorded, failing)
@@ -150,3 +179,4 @@ def test_the_sweep_builds_the_report_itself_when_its_standby_is_lost(recorded, m
     err = capsys.readouterr().err
     assert "warning: the Table 1 report failed: the store is gone" in err, err
     assert len(built) == 1, "a report that failed in the standby is not built twice"
+    assert len(logged) == 1, "nor logged"

@@ -191,12 +191,15 @@ def test_curve_resolution_is_deliberate(tmp_store):
 
 
 def test_the_table1_report_is_called_with_the_parent_run(tmp_store, monkeypatch):
-    from jobs.report import table1
+    from jobs.report import tracked
 
     calls = []
-    monkeypatch.setattr(table1, "report_for_sweep",
-                        lambda uri, exp, parent, *, out_dir=None, echo=True:
-                        calls.append((uri, exp, parent, {"out_dir": out_dir, "echo": echo})))
+
+    def prepare(uri, exp, parent, *, out_dir=None):
+        calls.append((uri, exp, parent, {"out_dir": out_dir}))
+        raise RuntimeError("not built here")  # a report that fails is a warning
+
+    monkeypatch.setattr(tracked, "prepare", prepare)
     assert sweep_mod.main(["experiment=smoke", "maze.count=1", "seeds=[5]",
                            *tmp_store.overrides]) == 0
     parent = runs_in(tmp_store.uri, role=vocab.ROLE_SWEEP)[0]

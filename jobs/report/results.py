@@ -31,12 +31,12 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from mlflow import MlflowClient
-from mlflow.exceptions import MlflowException
 
+# MLflow (with jobs.run.sqlstore) is imported by the functions that read the store, not here:
+# the report's standby process builds a report from records the sweep's process read
+# (jobs.report.tracked), and never imports it (2.6 CPU-s, pandas among it)
 from jobs import vocab
 from jobs.errors import UserError
-from jobs.run import sqlstore
 
 REQUIRED_METRICS = (vocab.M_FINAL, vocab.M_TOTAL, vocab.M_CPU)
 FIGURE_CURVES = (vocab.C_REWARD, vocab.C_CPU)  # the curves Figures 4A and 4B need
@@ -199,6 +199,8 @@ def quiet_mlflow():
 
 
 def client_for(tracking_uri: str):
+    from mlflow import MlflowClient
+
     check_reachable(tracking_uri)
     return MlflowClient(tracking_uri=tracking_uri)
 
@@ -209,6 +211,8 @@ def client_for(tracking_uri: str):
 def find_sweep(client, tracking_uri: str, experiment_name: str | None,
                parent_run_id: str | None) -> RecordedSweep:
     """The named parent run, or the latest sweep of ``experiment_name``."""
+    from mlflow.exceptions import MlflowException
+
     if parent_run_id:
         try:
             run = client.get_run(parent_run_id)
@@ -253,6 +257,8 @@ def _sweep(tracking_uri, experiment, run) -> RecordedSweep:
 def child_runs(client, sweep: RecordedSweep) -> list:
     """Every live child run of the sweep's parent (all pages; on a SQLite store read with
     a few queries: ``jobs.run.sqlstore.child_runs``)."""
+    from jobs.run import sqlstore
+
     store = sqlstore.sql_store(client)
     if store is not None:
         return sqlstore.child_runs(store, sweep.experiment_id, sweep.run_id)
@@ -312,6 +318,8 @@ def with_curves(client, points: Iterable[Point], names: Sequence[str] = FIGURE_C
     """The points with their step-metric curves (step = environment steps) read back. On a
     SQLite store one query per curve for all runs (``jobs.run.sqlstore.curves``); elsewhere one
     request per run and curve, several at a time (a tracking server answers in parallel)."""
+    from jobs.run import sqlstore
+
     points = list(points)
     store = sqlstore.sql_store(client)
     if store is not None:
@@ -323,6 +331,8 @@ def with_curves(client, points: Iterable[Point], names: Sequence[str] = FIGURE_C
 
 
 def _bulk_curves(store, run_ids: list[str], names: Sequence[str]) -> list[dict]:
+    from jobs.run import sqlstore
+
     histories = {name: sqlstore.curves(store, run_ids, name) for name in names}
     return [_as_curves({name: histories[name].get(run_id, []) for name in names})
             for run_id in run_ids]

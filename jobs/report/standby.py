@@ -8,28 +8,36 @@ That process imports the report wing in a thread at the lowest CPU priority (nic
 Linux a thread's own), so the imports take what the sweep's start leaves idle and yield to
 the sweep's own process and Ray's, while its main thread, at normal priority, waits. (Ray
 runs its workers at nice 15, so beside an actor the imports still get about a third of a
-core: their CPU is spent either way, off the path to the first run and the report.) Once the runs are
-recorded, ``Standby.report`` asks it for the report, which it builds exactly as the sweep's
-process would (``jobs.report.table1.report_for_sweep``), and returns what it printed.
+core: their CPU is spent either way, off the path to the first run and the report.)
+
+Once the runs are recorded, the sweep's process reads them for the report
+(``jobs.report.tracked.prepare``: it has MLflow imported; the standby never imports it), and
+``Standby.report`` hands that to the standby, which builds the report exactly as the sweep's
+process would (``jobs.report.table1.built_for_the_sweep``) and returns what to print and
+what to log; the sweep's process logs it (``tracked.log``).
 
 Wire protocol (one JSON object a line): the process prints ``{"ready": true}`` once the
-report wing is imported; it reads one request, ``{"tracking_uri", "experiment",
-"parent_run_id", "out_dir"}``, and answers ``{"echo": text}`` or ``{"error": one line}``.
+report wing is imported; it reads one request, ``{"prepared": the tracked.Prepared,
+pickled, base64}``, and answers ``{"echo": text, "log": table1.log_view}`` or
+``{"error": one line}``.
 End of stdin (the sweep stopped) ends it. A standby that is not ready when asked (a busy
 machine starved its imports) or is gone is dropped, and the sweep builds the report itself,
-as before; one that fails once asked is the report's failure (a warning), since it may have
-logged part of the report already.
+as before; one that fails once asked is the report's failure (a warning): the same build
+here would most likely fail the same way.
 """
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import json
+import pickle
 import select
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 READY_WAIT_S = 2.0  # how long a report waits for a standby still importing (about what
 # importing the report wing here would take: a busy machine starves a nice-19 import)
@@ -73,15 +81,14 @@ class Standby:
             return None
         return cls(proc)
 
-    def report(self, tracking_uri: str, experiment: str, parent_run_id: str,
-               out_dir: Path) -> str:
-        """The report built in the standby: what it printed. StandbyLost if the standby is
-        not ready or gone before it is asked (the caller builds the report); ReportFailed if
-        the report failed, or the standby did once asked."""
+    def report(self, prepared: Any) -> tuple[str, dict]:
+        """The report of ``prepared`` (a jobs.report.tracked.Prepared) built in the standby:
+        (what to print once it is logged, what logging it writes). StandbyLost if the
+        standby is not ready or gone before it is asked (the caller builds the report);
+        ReportFailed if the report failed, or the standby did once asked."""
         if not self._wait_ready():
             raise StandbyLost("the report's standby was not ready")
-        request = {"tracking_uri": tracking_uri, "experiment": experiment,
-                   "parent_run_id": parent_run_id, "out_dir": str(out_dir)}
+        request = {"prepared": base64.b64encode(pickle.dumps(prepared)).decode("ascii")}
         try:
             self.proc.stdin.write(json.dumps(request) + "\n")
             self.proc.stdin.close()
@@ -92,16 +99,17 @@ class Standby:
         self.answered = True
         if "error" in answer:
             raise ReportFailed(str(answer["error"]))
-        return str(answer["echo"])
+        return str(answer["echo"]), answer["log"]
 
     def _answer(self) -> dict:
         """The standby's answer to the request. Any failure now is the report's (ReportFailed),
-        not a reason to build it again: the standby may have logged it, or re-timed runs."""
+        not a reason to build it again: the same build would most likely fail here too."""
         try:
             answer = json.loads(self.proc.stdout.readline() or "null")
         except (OSError, ValueError) as exc:
             raise ReportFailed(f"the report's process failed: {exc}") from exc
-        if not isinstance(answer, dict) or not ({"echo", "error"} & answer.keys()):
+        if not isinstance(answer, dict) or not ("error" in answer or
+                                                {"echo", "log"} <= answer.keys()):
             code = self.proc.poll()
             raise ReportFailed("the report's process " + (
                 f"exited {code}" if code is not None else f"answered {answer!r}"))

@@ -1,19 +1,22 @@
 """The report's standby process, started by the sweep (jobs.report.standby is the sweep's
 side, and says why): ``python -m jobs.report.standby_serve``.
 
-It imports the report wing in a thread at the lowest CPU priority (nice 19; on Linux a
-thread's own, so the main thread stays at normal priority), prints ``{"ready": true}``, reads
-one request line and builds that report (jobs.report.table1.report_for_sweep), then answers
-``{"echo": what it printed}`` or ``{"error": one line}`` and exits. End of stdin
-before a request (the sweep stopped, or died): it exits, quietly.
+It imports the report wing (without MLflow) in a thread at the lowest CPU priority (nice 19;
+on Linux a thread's own, so the main thread stays at normal priority), prints
+``{"ready": true}``, reads one request line and builds that report from what the sweep read
+(jobs.report.table1.built_for_the_sweep), then answers ``{"echo": what to print, "log":
+what to log}`` or ``{"error": one line}`` and exits. End of stdin before a request (the
+sweep stopped, or died): it exits, quietly.
 """
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import io
 import json
 import os
+import pickle
 import select
 import signal
 import sys
@@ -34,7 +37,7 @@ class Imports(threading.Thread):
         with contextlib.suppress(OSError):  # this thread only (Linux): the main one stays at 0
             os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), IMPORT_NICE)
         try:
-            import jobs.report.table1  # noqa: F401 - pandas, matplotlib, scipy.stats, MLflow
+            import jobs.report.table1  # noqa: F401 - matplotlib, scipy.stats (no MLflow)
         except BaseException as exc:  # noqa: BLE001 - the sweep builds the report then
             self.failed = exc
 
@@ -54,13 +57,12 @@ def build(request: dict) -> dict:
     from jobs.errors import one_line
     from jobs.report import table1
 
-    echo = io.StringIO()
+    printed = io.StringIO()
     try:
-        with contextlib.redirect_stdout(echo):  # anything else printed joins the text
-            table1.report_for_sweep(request["tracking_uri"], request["experiment"],
-                                    request["parent_run_id"], out_dir=request["out_dir"],
-                                    echo=echo)
-        return {"echo": echo.getvalue()}
+        prepared = pickle.loads(base64.b64decode(request["prepared"]))
+        with contextlib.redirect_stdout(printed):  # anything else printed joins the text
+            text, view = table1.built_for_the_sweep(prepared)
+        return {"echo": printed.getvalue() + text, "log": view}
     except Exception as exc:  # noqa: BLE001 - the sweep turns it into its warning line
         return {"error": one_line(exc)}
 
@@ -94,8 +96,8 @@ def main() -> None:
     os.dup2(2, 1)
     from jobs.cli import exit_fast
 
-    # and then no garbage collection of the report wing's objects at exit (0.8 s here:
-    # MLflow, pandas, matplotlib), which the sweep would otherwise wait for
+    # and then no garbage collection of the report wing's objects at exit (0.8 s here when
+    # it held MLflow and pandas too), which the sweep would otherwise wait for
     exit_fast(serve(sys.stdin, wire))
 
 

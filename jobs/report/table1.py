@@ -30,25 +30,19 @@ import os
 import platform
 import socket
 import sys
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-
-import pandas as pd
-import yaml
-from mlflow import MlflowClient
-from mlflow.entities import Metric, RunTag
+from typing import Any
 
 import qlambda
 from jobs import vocab
 from jobs.provenance import code_version, package_version
 from jobs.report import claims as claims_mod
-from jobs.report import figures, formats, results, stats, tables
+from jobs.report import figures, formats, stats, tables, tracked
 from jobs.report import page as pages
-from jobs.report.results import quiet_mlflow
-from jobs.run.grid import REPORTS, parse_sweep
+from jobs.run.grid import parse_sweep
 
 
 @dataclass
@@ -305,24 +299,6 @@ def write_files(out_dir: Path, texts: dict[str, str], images: dict[str, bytes]) 
 # --- re-timing the runs another code version or host timed -------------------------------
 
 
-def _download_json_or_yaml(client, run_id: str, path: str):
-    """An artifact of the parent run, parsed (None if it is not there or not readable)."""
-    folder = os.path.dirname(path)
-    try:
-        if path not in {f.path for f in client.list_artifacts(run_id, folder or None)}:
-            return None
-        with tempfile.TemporaryDirectory() as tmp, quiet_mlflow():
-            local = client.download_artifacts(run_id, path, tmp)
-            with open(local, encoding="utf-8") as f:
-                return json.load(f) if path.endswith(".json") else yaml.safe_load(f)
-    except Exception:  # noqa: BLE001 - absent or unreadable: as if not there
-        return None
-
-
-def wants_retiming(config) -> bool:
-    return isinstance(config, dict) and config.get("rerun_timings") is True
-
-
 def retime(sweep, selection, config) -> tuple[dict, list[str]]:
     """Re-run, in this process, every run of ``selection.timed_elsewhere`` (their specs from
     the sweep's recorded ``config``); a re-run must learn exactly what the run recorded
@@ -373,7 +349,7 @@ def retime(sweep, selection, config) -> tuple[dict, list[str]]:
     return retimed, notes
 
 
-# --- logging to the parent run ----------------------------------------------------------
+# --- what the parent run is given (jobs.report.tracked.log logs it) ---------------------
 
 
 def _mlflow_table(lines) -> dict[str, list]:
@@ -382,51 +358,40 @@ def _mlflow_table(lines) -> dict[str, list]:
             for col in tables.CSV_COLUMNS}
 
 
-def log_to_parent(report: Report) -> None:
-    """Every file as an artifact under table1/, the table as an MLflow table, the verdicts
-    as a tag, and each claim as a tag (verdict, statistic, interval) and metrics
-    (``claim_<n>_statistic``, ``_low``, ``_high``). Rebuilding a report replaces the earlier
-    one instead of appending to it."""
-    client = MlflowClient(tracking_uri=report.sweep.tracking_uri)
-    run_id = report.sweep.run_id
-    with quiet_mlflow():
-        _log_files(client, run_id, report)
-    tags = [RunTag(vocab.TAG_CLAIMS, formats.summary(report.claims))] if report.claims else []
-    tags += [RunTag(f"{vocab.TAG_CLAIM}{c.number}", f"{c.verdict} {c.headline}")
-             for c in report.claims]
-    now = vocab.now_ms()
-    metrics = [Metric(f"claim_{c.number}_{name}", value, now, 0) for c in report.claims
-               for name, value in (("statistic", c.statistic), ("low", c.low), ("high", c.high))
-               if math.isfinite(value)]
-    client.log_batch(run_id, metrics=metrics, tags=tags)
-    report.logged = True
-
-
-def _log_files(client, run_id: str, report: Report) -> None:
-    for path in report.files.values():  # only ours: --out may name a folder holding more
-        client.log_artifact(run_id, str(path), vocab.A_REPORT_DIR)
-    data = _mlflow_table(report.lines)
-    existing = {f.path for f in client.list_artifacts(run_id, vocab.A_REPORT_DIR)}
-    if vocab.A_TABLE in existing:  # log_table would append to it: overwrite in its format
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / Path(vocab.A_TABLE).name
-            pd.DataFrame(data).to_json(path, orient="split", index=False, date_format="iso")
-            client.log_artifact(run_id, str(path), vocab.A_REPORT_DIR)
-    else:
-        client.log_table(run_id, data=data, artifact_file=vocab.A_TABLE)
+def log_view(report: Report) -> dict[str, Any]:
+    """What logging ``report`` writes to its parent run, as plain data: its files, its table
+    (as an MLflow table), the verdicts as a tag, and each claim as a tag and metrics."""
+    claims = report.claims
+    tags = [(vocab.TAG_CLAIMS, formats.summary(claims))] if claims else []
+    tags += [(f"{vocab.TAG_CLAIM}{c.number}", f"{c.verdict} {c.headline}") for c in claims]
+    metrics = [(f"claim_{c.number}_{name}", value) for c in claims
+               for name, value in (("statistic", c.statistic), ("low", c.low),
+                                   ("high", c.high)) if math.isfinite(value)]
+    return {"tracking_uri": report.sweep.tracking_uri, "run_id": report.sweep.run_id,
+            "files": [str(path) for path in report.files.values()],
+            "table": _mlflow_table(report.lines), "tags": tags, "metrics": metrics}
 
 
 # --- entry points -----------------------------------------------------------------------
 
 
-def default_out_dir(tracking_uri: str, parent_run_id: str) -> Path:
-    """Beside a local SQLite store, where the sweep puts its reports (<store dir>/reports/
-    <parent run id>); for any other store, reports/<parent run id> in the cwd."""
-    database = vocab.sqlite_path(tracking_uri)
-    if database is not None:
-        if database.parent.is_dir() and os.access(database.parent, os.W_OK):
-            return database.parent / "reports" / parent_run_id
-    return Path("reports") / parent_run_id
+def build_prepared(prepared: tracked.Prepared, counts=None):
+    """The report of a sweep read by ``tracked.prepare``, its files written: (the Report, the
+    module that built it)."""
+    kind = importlib.import_module(prepared.kind)
+    report = kind.build(prepared.sweep, prepared.selection, prepared.out_dir, counts=counts,
+                        retimed=prepared.retimed, retime_notes=prepared.retime_notes)
+    return report, kind
+
+
+def built_for_the_sweep(prepared: tracked.Prepared) -> tuple[str, dict[str, Any]]:
+    """The sweep's last step, the building side: the report built, and (what the terminal
+    shows once it is logged, what logging it writes). The sweep's process logs it
+    (``tracked.log``) and prints the text only then, a warning instead if logging fails."""
+    report, kind = build_prepared(prepared)
+    view = log_view(report)
+    report.logged = True
+    return kind.summary_text(report), view
 
 
 def report_for_sweep(tracking_uri: str, experiment_name: str | None, parent_run_id: str | None,
@@ -444,47 +409,16 @@ def report_for_sweep(tracking_uri: str, experiment_name: str | None, parent_run_
     used. Raises UserError (one-line message) on bad input: no such store, experiment or
     run, or an empty sweep.
     """
-    sweep, selection = results.load(tracking_uri, experiment_name, parent_run_id,
-                                    accept_code_versions=accept_code_versions)
-    client = results.client_for(tracking_uri)
-    retimed = _download_json_or_yaml(client, sweep.run_id,
-                                     f"{vocab.A_REPORT_DIR}/{vocab.A_RETIMED}") or {}
-    retimed = {k: v for k, v in retimed.items() if isinstance(v, dict) and "cpu_time_s" in v}
-    selection = results.apply_retimings(selection, retimed, sweep)
-    notes = []
-    if rerun_timings is None and selection.timed_elsewhere:
-        rerun_timings = wants_retiming(_download_json_or_yaml(client, sweep.run_id,
-                                                              vocab.A_CONFIG))
-    if rerun_timings and selection.timed_elsewhere:
-        config = _download_json_or_yaml(client, sweep.run_id, vocab.A_CONFIG)
-        if config is None:
-            notes.append(f"rerun_timings: nothing re-timed: the sweep recorded no "
-                         f"{vocab.A_CONFIG} to take its runs' settings from.")
-        else:
-            fresh, notes = retime(sweep, selection, config)
-            retimed |= fresh
-            selection = results.apply_retimings(selection, retimed, sweep)
-    out = Path(out_dir) if out_dir is not None else default_out_dir(tracking_uri, sweep.run_id)
-    kind = report_module(_download_json_or_yaml(client, sweep.run_id, vocab.A_CONFIG))
-    report = kind.build(sweep, selection, out, counts=counts, retimed=retimed,
-                        retime_notes=notes)
+    prepared = tracked.prepare(tracking_uri, experiment_name, parent_run_id, out_dir=out_dir,
+                               accept_code_versions=accept_code_versions,
+                               rerun_timings=rerun_timings)
+    report, kind = build_prepared(prepared, counts=counts)
     if log:
-        log_to_parent(report)
+        tracked.log(log_view(report))
+        report.logged = True
     if echo:
         print(kind.summary_text(report), file=sys.stdout if echo is True else echo, flush=True)
     return report
-
-
-def report_module(config):
-    """The module that builds a sweep's report, as its recorded config's ``report`` says:
-    this one for ``true`` (Table 1), or ``jobs.report.<name>`` for a preset's own
-    (``report: beyond | scale``: its ``build`` and ``summary_text``, without the paper's
-    claims; imported by name: they build on this module). An old sweep without a config is
-    Table 1's."""
-    name = config.get("report") if isinstance(config, dict) else None
-    if isinstance(name, str) and name != "table1" and name in REPORTS:
-        return importlib.import_module(f"jobs.report.{name}")
-    return sys.modules[__name__]
 
 
 def summary_text(report: Report) -> str:
