@@ -67,6 +67,9 @@ def test_the_standby_builds_the_report_the_sweep_would(recorded, tmp_path, monke
     made = sorted(p.name for p in (tmp_path / "standby").iterdir())
     assert made == sorted(p.name for p in (tmp_path / "here").iterdir()), \
         f"the standby wrote {made}"
+    for png in (name for name in made if name.endswith(".png")):  # there drawn half forked
+        assert (tmp_path / "standby" / png).read_bytes() == \
+            (tmp_path / "here" / png).read_bytes(), f"{png} differs from the one drawn here"
     here = table1.log_view(report)
     same = {k: here[k] for k in ("tracking_uri", "run_id", "tags", "metrics", "table")}
     assert {k: view[k] for k in same} == json_round_trip(same), \

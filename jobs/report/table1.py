@@ -30,7 +30,7 @@ import os
 import platform
 import socket
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -40,7 +40,7 @@ import qlambda
 from jobs import vocab
 from jobs.provenance import code_version, package_version
 from jobs.report import claims as claims_mod
-from jobs.report import figures, formats, stats, tables, tracked
+from jobs.report import figures, forked, formats, stats, tables, tracked
 from jobs.report import page as pages
 from jobs.run.grid import parse_sweep
 
@@ -201,15 +201,25 @@ def provenance(sweep) -> list[tuple[str, str]]:
 # --- building -------------------------------------------------------------------------
 
 
-def draw_figures(rows, points, counts=None) -> dict[str, bytes]:
-    """The report's PNGs; Figure 2 from ``counts``, or (none given) this code's own."""
+FORKED_FIGURES = ("fig4b", "perf_by_lambda")  # drawn in a forked child (jobs.report.forked)
+# while this process draws the others and checks the claims: about half of the work each
+
+
+def figure_calls(rows, points, counts=None) -> dict[str, Callable[[], bytes]]:
+    """How to draw each of the report's PNGs, in the report's order; Figure 2 from
+    ``counts``, or (none given) this code's own."""
     return {
-        "fig4a": figures.figure_4a(rows, stats.curves_by_system(points, vocab.C_REWARD)),
-        "fig4b": figures.figure_4b(rows, stats.curves_by_system(points, vocab.C_CPU)),
-        "fig2": figures.figure_2(counts) if counts else figures.figure_2_of_this_code(),
-        "cpu_by_lambda": figures.cpu_by_lambda(rows),
-        "perf_by_lambda": figures.perf_by_lambda(rows),
+        "fig4a": lambda: figures.figure_4a(rows, stats.curves_by_system(points, vocab.C_REWARD)),
+        "fig4b": lambda: figures.figure_4b(rows, stats.curves_by_system(points, vocab.C_CPU)),
+        "fig2": lambda: figures.figure_2(counts) if counts else figures.figure_2_of_this_code(),
+        "cpu_by_lambda": lambda: figures.cpu_by_lambda(rows),
+        "perf_by_lambda": lambda: figures.perf_by_lambda(rows),
     }
+
+
+def draw_figures(rows, points, counts=None) -> dict[str, bytes]:
+    """The report's PNGs, drawn here."""
+    return {name: draw() for name, draw in figure_calls(rows, points, counts).items()}
 
 
 def claims_markdown(claims) -> str:
@@ -239,10 +249,14 @@ def build(sweep, selection, out_dir: Path, *, counts=None, retimed=None,
           retime_notes=()) -> Report:
     """Write every file of the report into ``out_dir`` (created if absent)."""
     rows = stats.table_rows(selection.included)
+    calls = figure_calls(rows, selection.included, counts)
+    child = forked.Forked({name: calls[name] for name in FORKED_FIGURES})
     lines = tables.table_lines(rows)
     verdicts = claims_mod.check_claims(rows)
     notes = notes_for(sweep, selection) + list(retime_notes)
-    images = draw_figures(rows, selection.included, counts)
+    drawn = {name: draw() for name, draw in calls.items() if name not in FORKED_FIGURES}
+    drawn |= child.results()
+    images = {name: drawn[name] for name in calls}
     left_out = left_out_lines(selection)
     timed_elsewhere = timing_lines(selection)
     texts = {
