@@ -18,8 +18,8 @@ import pytest
 from conftest import SMOKE, subprocess_env
 
 from jobs import sweep as sweep_mod
+from jobs.report import results, table1
 from jobs.report import standby as standby_mod
-from jobs.report import table1, tracked
 from jobs.report.standby import ReportFailed, Standby, StandbyLost
 from jobs.run import sweep as driver
 from jobs.run.config import load_sweep
@@ -49,7 +49,7 @@ def test_the_standby_builds_the_report_the_sweep_would(recorded, tmp_path, monke
     monkeypatch.setattr(standby_mod, "READY_WAIT_S", 120.0)  # nice 19 on a busy test host
     standby = Standby.start()
     assert standby is not None, "no standby on Linux"
-    prepared = tracked.prepare(recorded.tracking_uri, recorded.experiment,
+    prepared = results.prepare(recorded.tracking_uri, recorded.experiment,
                                recorded.parent_run_id, out_dir=tmp_path / "standby")
     try:
         shown, view = standby.report(prepared)
@@ -164,7 +164,7 @@ def test_the_sweep_builds_the_report_itself_when_its_standby_is_lost(recorded, m
     built, logged = [], []
     monkeypatch.setattr(table1, "built_for_the_sweep",
                         lambda prepared: built.append(prepared) or ("the table", {"v": 1}))
-    monkeypatch.setattr(tracked, "log", logged.append)
+    monkeypatch.setattr(results, "log", logged.append)
     recorded = dataclasses.replace(recorded, sweep=dataclasses.replace(recorded.sweep,
                                                                        report=True),
                                    out=io.StringIO())

@@ -191,7 +191,7 @@ def test_curve_resolution_is_deliberate(tmp_store):
 
 
 def test_the_table1_report_is_called_with_the_parent_run(tmp_store, monkeypatch):
-    from jobs.report import tracked
+    from jobs.report import results
 
     calls = []
 
@@ -199,7 +199,7 @@ def test_the_table1_report_is_called_with_the_parent_run(tmp_store, monkeypatch)
         calls.append((uri, exp, parent, {"out_dir": out_dir}))
         raise RuntimeError("not built here")  # a report that fails is a warning
 
-    monkeypatch.setattr(tracked, "prepare", prepare)
+    monkeypatch.setattr(results, "prepare", prepare)
     assert sweep_mod.main(["experiment=smoke", "maze.count=1", "seeds=[5]",
                            *tmp_store.overrides]) == 0
     parent = runs_in(tmp_store.uri, role=vocab.ROLE_SWEEP)[0]

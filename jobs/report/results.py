@@ -1,5 +1,7 @@
-"""Read a sweep's child runs back from MLflow into plain records, and sort out which may be
-averaged into Table 1.
+"""A report's MLflow side: read a sweep's child runs back from MLflow into plain records, sort
+out which may be averaged into Table 1 (``prepare``), and log a built report to the sweep's
+parent run (``log``). MLflow is imported by the functions that use it, so the records and
+this module import without it.
 
 Only what the store holds is used, so a table can be rebuilt long after the sweep on another
 machine. The sweep's runs are its child runs plus the FINISHED runs of earlier sweeps it
@@ -24,19 +26,25 @@ import contextlib
 import json
 import math
 import os
+import socket
 import tempfile
 from collections import Counter, defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 
 # MLflow (with jobs.run.sqlstore) is imported by the functions that read the store, not here:
 # the report's standby process builds a report from records the sweep's process read
-# (jobs.report.tracked), and never imports it (2.6 CPU-s, pandas among it)
+# (jobs.report.results), and never imports it (2.6 CPU-s, pandas among it)
 from jobs import vocab
 from jobs.errors import UserError
+from jobs.run.grid import REPORTS, parse_sweep
 
 REQUIRED_METRICS = (vocab.M_FINAL, vocab.M_TOTAL, vocab.M_CPU)
 FIGURE_CURVES = (vocab.C_REWARD, vocab.C_CPU)  # the curves Figures 4A and 4B need
@@ -586,3 +594,185 @@ def load(tracking_uri: str, experiment_name: str | None, parent_run_id: str | No
     if curves:
         selection = replace(selection, included=with_curves(client, selection.included))
     return sweep, selection
+
+
+# --- re-timing the runs another code version or host timed (``rerun_timings``) ------------
+
+
+def retime(sweep, selection, config) -> tuple[dict, list[str]]:
+    """Re-run, in this process, every run of ``selection.timed_elsewhere`` (their specs from
+    the sweep's recorded ``config``); a re-run must learn exactly what the run recorded
+    (final and total performance), and only then is its CPU time kept. Returns the
+    re-timings (run id -> cpu_time_s, cpu_curve, block_ends, host, code_version) and notes on
+    what could not be re-timed. Needs this process to be the sweep's code version on the
+    host that timed its runs."""
+    import qlambda  # the learners: only here (the records import without numba)
+    from jobs.provenance import code_version
+
+    if not selection.timed_elsewhere:
+        return {}, []
+    code, host = selection.timing_reference
+    here = (code_version(), socket.gethostname())
+    if here != (code, host):
+        return {}, [f"rerun_timings: nothing re-timed: this process is code version {here[0]} "
+                    f"on host {here[1]}, the sweep's timings are code version {code} on host "
+                    f"{host}."]
+    try:
+        specs = {spec.key: spec for spec in parse_sweep(config).specs}
+    except Exception as exc:  # noqa: BLE001 - an old or foreign config: say so, do not guess
+        return {}, [f"rerun_timings: nothing re-timed: the sweep's {vocab.A_CONFIG} cannot be "
+                    f"read as a sweep ({type(exc).__name__}: {exc})."]
+    retimed, failed = {}, []
+    mazes: dict = {}
+    for entry in selection.timed_elsewhere:
+        point = entry.point
+        spec = specs.get(point.run_key)
+        if spec is None:
+            failed.append(f"{point.describe}: its run key is not in the sweep's grid")
+            continue
+        key = tuple(sorted(spec.maze_kwargs().items()))
+        maze = mazes.get(key) or mazes.setdefault(key, qlambda.generate_maze(
+            **spec.maze_kwargs()))
+        result = qlambda.run_one(maze, **spec.run_kwargs())
+        recorded = (point.metrics.get(vocab.M_FINAL), point.metrics.get(vocab.M_TOTAL))
+        if (result.final_performance, result.total_performance) != recorded:
+            failed.append(f"{point.describe}: the re-run learns differently (total "
+                          f"{result.total_performance:.6g}, recorded {recorded[1]:.6g})")
+            continue
+        retimed[point.run_id] = {
+            "cpu_time_s": result.cpu_time_s, "cpu_curve": result.cpu_curve.tolist(),
+            "block_ends": result.block_ends.tolist(), "host": host, "code_version": code,
+            "describe": point.describe,
+            "timed_at": datetime.now(UTC).isoformat(timespec="seconds")}
+    notes = [f"rerun_timings: {len(retimed)} run(s) re-timed here (code version {code}, host "
+             f"{host}, one run at a time in the report's process)."]
+    if failed:
+        notes.append(f"rerun_timings: {len(failed)} not re-timed: " + "; ".join(failed[:5])
+                     + (f"; and {len(failed) - 5} more" if len(failed) > 5 else ""))
+    return retimed, notes
+
+
+# --- a report's MLflow side: the sweep read for its report, the built report logged --------
+# The building side (jobs.report.table1, and a preset's own report module: tables, figures,
+# claims) takes what ``prepare`` read, plain records, and hands back files and plain data
+# (``table1.log_view``). So the sweep's standby process (jobs.report.standby) builds its
+# sweep's report without importing MLflow, from what the sweep's own process, which has it
+# imported already, read and then logs: MLflow, with pandas, is imported once a sweep, not
+# twice (2.6 CPU-s). ``python -m jobs.table1`` does all three in one process.
+
+TABLE1 = "jobs.report.table1"
+
+
+@dataclass
+class Prepared:
+    """A sweep read for its report: everything its build needs (plain data: it is pickled
+    to the standby)."""
+
+    sweep: RecordedSweep
+    selection: Selection
+    out_dir: Path
+    kind: str = TABLE1  # the module that builds it (``report_module_name``)
+    retimed: dict = field(default_factory=dict)  # run id -> its re-timing
+    retime_notes: list[str] = field(default_factory=list)
+
+
+def default_out_dir(tracking_uri: str, parent_run_id: str) -> Path:
+    """Beside a local SQLite store, where the sweep puts its reports (<store dir>/reports/
+    <parent run id>); for any other store, reports/<parent run id> in the cwd."""
+    database = vocab.sqlite_path(tracking_uri)
+    if database is not None:
+        if database.parent.is_dir() and os.access(database.parent, os.W_OK):
+            return database.parent / "reports" / parent_run_id
+    return Path("reports") / parent_run_id
+
+
+def report_module_name(config) -> str:
+    """The module that builds a sweep's report, as its recorded config's ``report`` says:
+    jobs.report.table1 for ``true`` (Table 1), or ``jobs.report.<name>`` for a preset's own
+    (``report: beyond | scale``: its ``build`` and ``summary_text``, without the paper's
+    claims). An old sweep without a config is Table 1's."""
+    name = config.get("report") if isinstance(config, dict) else None
+    if isinstance(name, str) and name != "table1" and name in REPORTS:
+        return f"jobs.report.{name}"
+    return TABLE1
+
+
+def wants_retiming(config) -> bool:
+    return isinstance(config, dict) and config.get("rerun_timings") is True
+
+
+def download_json_or_yaml(client, run_id: str, path: str):
+    """An artifact of the parent run, parsed (None if it is not there or not readable)."""
+    folder = os.path.dirname(path)
+    try:
+        if path not in {f.path for f in client.list_artifacts(run_id, folder or None)}:
+            return None
+        with tempfile.TemporaryDirectory() as tmp, quiet_mlflow():
+            local = client.download_artifacts(run_id, path, tmp)
+            with open(local, encoding="utf-8") as f:
+                return json.load(f) if path.endswith(".json") else yaml.safe_load(f)
+    except Exception:  # noqa: BLE001 - absent or unreadable: as if not there
+        return None
+
+
+def prepare(tracking_uri: str, experiment_name: str | None, parent_run_id: str | None, *,
+            out_dir: str | os.PathLike | None = None, accept_code_versions: bool = False,
+            rerun_timings: bool | None = None) -> Prepared:
+    """The sweep's runs read and selected, its re-timings applied (those logged earlier, and
+    with ``rerun_timings`` new ones: see jobs.report.table1), where its files go and which
+    module builds it. Raises UserError (one line) on bad input: no such store, experiment or
+    run, or an empty sweep."""
+    sweep, selection = load(tracking_uri, experiment_name, parent_run_id,
+                            accept_code_versions=accept_code_versions)
+    client = client_for(tracking_uri)
+    retimed = download_json_or_yaml(client, sweep.run_id,
+                                    f"{vocab.A_REPORT_DIR}/{vocab.A_RETIMED}") or {}
+    retimed = {k: v for k, v in retimed.items() if isinstance(v, dict) and "cpu_time_s" in v}
+    selection = apply_retimings(selection, retimed, sweep)
+    config = download_json_or_yaml(client, sweep.run_id, vocab.A_CONFIG)
+    notes: list[str] = []
+    if rerun_timings is None and selection.timed_elsewhere:
+        rerun_timings = wants_retiming(config)
+    if rerun_timings and selection.timed_elsewhere:
+        if config is None:
+            notes.append(f"rerun_timings: nothing re-timed: the sweep recorded no "
+                         f"{vocab.A_CONFIG} to take its runs' settings from.")
+        else:
+            fresh, notes = retime(sweep, selection, config)
+            retimed |= fresh
+            selection = apply_retimings(selection, retimed, sweep)
+    out = Path(out_dir) if out_dir is not None else default_out_dir(tracking_uri, sweep.run_id)
+    return Prepared(sweep, selection, out, report_module_name(config), retimed, notes)
+
+
+def log(view: Mapping[str, Any]) -> None:
+    """A built report (``table1.log_view``) logged to its sweep's parent run: every file as
+    an artifact under table1/, the table also as an MLflow table, the verdicts as a tag, and
+    each claim as a tag (verdict, statistic, interval) and metrics (``claim_<n>_statistic``,
+    ``_low``, ``_high``). Rebuilding a report replaces the earlier one instead of appending
+    to it."""
+    from mlflow import MlflowClient
+    from mlflow.entities import Metric, RunTag
+
+    client = MlflowClient(tracking_uri=view["tracking_uri"])
+    run_id = view["run_id"]
+    with quiet_mlflow():
+        for path in view["files"]:  # only ours: --out may name a folder holding more
+            client.log_artifact(run_id, path, vocab.A_REPORT_DIR)
+        _log_table(client, run_id, view["table"])
+    now = vocab.now_ms()
+    client.log_batch(run_id, metrics=[Metric(k, v, now, 0) for k, v in view["metrics"]],
+                     tags=[RunTag(k, v) for k, v in view["tags"]])
+
+
+def _log_table(client, run_id: str, data: dict[str, list]) -> None:
+    existing = {f.path for f in client.list_artifacts(run_id, vocab.A_REPORT_DIR)}
+    if vocab.A_TABLE not in existing:
+        client.log_table(run_id, data=data, artifact_file=vocab.A_TABLE)
+        return
+    import pandas as pd  # log_table would append to it: overwrite it, in its format
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / Path(vocab.A_TABLE).name
+        pd.DataFrame(data).to_json(path, orient="split", index=False, date_format="iso")
+        client.log_artifact(run_id, str(path), vocab.A_REPORT_DIR)

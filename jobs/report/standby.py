@@ -11,13 +11,13 @@ runs its workers at nice 15, so beside an actor the imports still get about a th
 core: their CPU is spent either way, off the path to the first run and the report.)
 
 Once the runs are recorded, the sweep's process reads them for the report
-(``jobs.report.tracked.prepare``: it has MLflow imported; the standby never imports it), and
+(``jobs.report.results.prepare``: it has MLflow imported; the standby never imports it), and
 ``Standby.report`` hands that to the standby, which builds the report exactly as the sweep's
 process would (``jobs.report.table1.built_for_the_sweep``) and returns what to print and
-what to log; the sweep's process logs it (``tracked.log``).
+what to log; the sweep's process logs it (``results.log``).
 
 Wire protocol (one JSON object a line): the process prints ``{"ready": true}`` once the
-report wing is imported; it reads one request, ``{"prepared": the tracked.Prepared,
+report wing is imported; it reads one request, ``{"prepared": the results.Prepared,
 pickled, base64}``, and answers ``{"echo": text, "log": table1.log_view}`` or
 ``{"error": one line}``.
 End of stdin (the sweep stopped) ends it. A standby that is not ready when asked (a busy
@@ -82,7 +82,7 @@ class Standby:
         return cls(proc)
 
     def report(self, prepared: Any) -> tuple[str, dict]:
-        """The report of ``prepared`` (a jobs.report.tracked.Prepared) built in the standby:
+        """The report of ``prepared`` (a jobs.report.results.Prepared) built in the standby:
         (what to print once it is logged, what logging it writes). StandbyLost if the
         standby is not ready or gone before it is asked (the caller builds the report);
         ReportFailed if the report failed, or the standby did once asked."""

@@ -28,7 +28,6 @@ import json
 import math
 import os
 import platform
-import socket
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -36,13 +35,11 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import qlambda
 from jobs import vocab
-from jobs.provenance import code_version, package_version
+from jobs.provenance import package_version
 from jobs.report import claims as claims_mod
-from jobs.report import figures, forked, formats, stats, tables, tracked
+from jobs.report import figures, forked, formats, results, stats, tables
 from jobs.report import page as pages
-from jobs.run.grid import parse_sweep
 
 
 @dataclass
@@ -310,60 +307,7 @@ def write_files(out_dir: Path, texts: dict[str, str], images: dict[str, bytes]) 
     return files
 
 
-# --- re-timing the runs another code version or host timed -------------------------------
-
-
-def retime(sweep, selection, config) -> tuple[dict, list[str]]:
-    """Re-run, in this process, every run of ``selection.timed_elsewhere`` (their specs from
-    the sweep's recorded ``config``); a re-run must learn exactly what the run recorded
-    (final and total performance), and only then is its CPU time kept. Returns the
-    re-timings (run id -> cpu_time_s, cpu_curve, block_ends, host, code_version) and notes on
-    what could not be re-timed. Needs this process to be the sweep's code version on the
-    host that timed its runs."""
-    if not selection.timed_elsewhere:
-        return {}, []
-    code, host = selection.timing_reference
-    here = (code_version(), socket.gethostname())
-    if here != (code, host):
-        return {}, [f"rerun_timings: nothing re-timed: this process is code version {here[0]} "
-                    f"on host {here[1]}, the sweep's timings are code version {code} on host "
-                    f"{host}."]
-    try:
-        specs = {spec.key: spec for spec in parse_sweep(config).specs}
-    except Exception as exc:  # noqa: BLE001 - an old or foreign config: say so, do not guess
-        return {}, [f"rerun_timings: nothing re-timed: the sweep's {vocab.A_CONFIG} cannot be "
-                    f"read as a sweep ({type(exc).__name__}: {exc})."]
-    retimed, failed = {}, []
-    mazes: dict = {}
-    for entry in selection.timed_elsewhere:
-        point = entry.point
-        spec = specs.get(point.run_key)
-        if spec is None:
-            failed.append(f"{point.describe}: its run key is not in the sweep's grid")
-            continue
-        key = tuple(sorted(spec.maze_kwargs().items()))
-        maze = mazes.get(key) or mazes.setdefault(key, qlambda.generate_maze(
-            **spec.maze_kwargs()))
-        result = qlambda.run_one(maze, **spec.run_kwargs())
-        recorded = (point.metrics.get(vocab.M_FINAL), point.metrics.get(vocab.M_TOTAL))
-        if (result.final_performance, result.total_performance) != recorded:
-            failed.append(f"{point.describe}: the re-run learns differently (total "
-                          f"{result.total_performance:.6g}, recorded {recorded[1]:.6g})")
-            continue
-        retimed[point.run_id] = {
-            "cpu_time_s": result.cpu_time_s, "cpu_curve": result.cpu_curve.tolist(),
-            "block_ends": result.block_ends.tolist(), "host": host, "code_version": code,
-            "describe": point.describe,
-            "timed_at": datetime.now(UTC).isoformat(timespec="seconds")}
-    notes = [f"rerun_timings: {len(retimed)} run(s) re-timed here (code version {code}, host "
-             f"{host}, one run at a time in the report's process)."]
-    if failed:
-        notes.append(f"rerun_timings: {len(failed)} not re-timed: " + "; ".join(failed[:5])
-                     + (f"; and {len(failed) - 5} more" if len(failed) > 5 else ""))
-    return retimed, notes
-
-
-# --- what the parent run is given (jobs.report.tracked.log logs it) ---------------------
+# --- what the parent run is given (jobs.report.results.log logs it) ---------------------
 
 
 def _mlflow_table(lines) -> dict[str, list]:
@@ -389,8 +333,8 @@ def log_view(report: Report) -> dict[str, Any]:
 # --- entry points -----------------------------------------------------------------------
 
 
-def build_prepared(prepared: tracked.Prepared, counts=None):
-    """The report of a sweep read by ``tracked.prepare``, its files written: (the Report, the
+def build_prepared(prepared: results.Prepared, counts=None):
+    """The report of a sweep read by ``results.prepare``, its files written: (the Report, the
     module that built it)."""
     kind = importlib.import_module(prepared.kind)
     report = kind.build(prepared.sweep, prepared.selection, prepared.out_dir, counts=counts,
@@ -398,10 +342,10 @@ def build_prepared(prepared: tracked.Prepared, counts=None):
     return report, kind
 
 
-def built_for_the_sweep(prepared: tracked.Prepared) -> tuple[str, dict[str, Any]]:
+def built_for_the_sweep(prepared: results.Prepared) -> tuple[str, dict[str, Any]]:
     """The sweep's last step, the building side: the report built, and (what the terminal
     shows once it is logged, what logging it writes). The sweep's process logs it
-    (``tracked.log``) and prints the text only then, a warning instead if logging fails."""
+    (``results.log``) and prints the text only then, a warning instead if logging fails."""
     report, kind = build_prepared(prepared)
     view = log_view(report)
     report.logged = True
@@ -423,12 +367,12 @@ def report_for_sweep(tracking_uri: str, experiment_name: str | None, parent_run_
     used. Raises UserError (one-line message) on bad input: no such store, experiment or
     run, or an empty sweep.
     """
-    prepared = tracked.prepare(tracking_uri, experiment_name, parent_run_id, out_dir=out_dir,
+    prepared = results.prepare(tracking_uri, experiment_name, parent_run_id, out_dir=out_dir,
                                accept_code_versions=accept_code_versions,
                                rerun_timings=rerun_timings)
     report, kind = build_prepared(prepared, counts=counts)
     if log:
-        tracked.log(log_view(report))
+        results.log(log_view(report))
         report.logged = True
     if echo:
         print(kind.summary_text(report), file=sys.stdout if echo is True else echo, flush=True)
