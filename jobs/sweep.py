@@ -82,7 +82,7 @@ def parse_args(argv: list[str]) -> Args:
 def report_step(done, standby=None) -> None:
     """The sweep's last step (``report: true``): the report of its parent run, its files under
     the store dir (the cwd stays clean). This process reads the runs and logs the report
-    (jobs.report.tracked: MLflow is imported here already); the standby process builds it
+    (jobs.report.results: MLflow is imported here already); the standby process builds it
     when there is one (jobs.report.standby: its imports are done, and MLflow is not among
     them), else this process. The runs are recorded: a report that fails is a warning, not
     the sweep's failure."""
@@ -90,9 +90,9 @@ def report_step(done, standby=None) -> None:
         return
     out_dir = done.store_dir / "reports" / done.parent_run_id
     try:
-        from jobs.report import tracked
+        from jobs.report import results
 
-        prepared = tracked.prepare(done.tracking_uri, done.experiment, done.parent_run_id,
+        prepared = results.prepare(done.tracking_uri, done.experiment, done.parent_run_id,
                                    out_dir=out_dir)
         built = _built_in_standby(standby, prepared)
         if built is None:
@@ -100,7 +100,7 @@ def report_step(done, standby=None) -> None:
 
             built = table1.built_for_the_sweep(prepared)
         text, view = built
-        tracked.log(view)
+        results.log(view)
         print(text, file=done.out, flush=True)
     except Exception as exc:  # noqa: BLE001 - the runs are recorded; the report is extra
         print(f"{PROG}: warning: the Table 1 report failed: {one_line(exc)}", file=sys.stderr)
