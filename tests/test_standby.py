@@ -83,7 +83,7 @@ def json_round_trip(value):
 
 def test_the_report_wing_imports_no_mlflow():
     """The point of building in the standby from what the sweep read: MLflow (and pandas,
-    which it imports) stay out of the standby's 4 s of imports."""
+    which it imports) stay out of the standby's imports."""
     code = ("import sys, jobs.report.table1, jobs.report.beyond, jobs.report.scale; "
             "print(sorted(m for m in ('mlflow', 'pandas', 'sqlalchemy') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

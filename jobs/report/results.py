@@ -39,9 +39,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-# MLflow (with jobs.run.sqlstore) is imported by the functions that read the store, not here:
-# the report's standby process builds a report from records the sweep's process read
-# (jobs.report.results), and never imports it (2.6 CPU-s, pandas among it)
+# MLflow (with jobs.run.sqlstore) is imported by the functions that use the store, not here:
+# the report's standby process builds a report from the records the sweep's process read
+# (``prepare``), and never imports it (2.6 CPU-s, pandas among it)
 from jobs import vocab
 from jobs.errors import UserError
 from jobs.run.grid import REPORTS, parse_sweep

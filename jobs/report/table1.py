@@ -214,11 +214,6 @@ def figure_calls(rows, points, counts=None) -> dict[str, Callable[[], bytes]]:
     }
 
 
-def draw_figures(rows, points, counts=None) -> dict[str, bytes]:
-    """The report's PNGs, drawn here."""
-    return {name: draw() for name, draw in figure_calls(rows, points, counts).items()}
-
-
 def claims_markdown(claims) -> str:
     out = ["# The paper's claims, checked", ""]
     for c in claims:

@@ -12,7 +12,8 @@ alike), its validation and its stand-ins for NaN and infinities. A run's metrics
 series (a key, its values and steps: a curve is one), checked as MLflow checks a metric
 once per series, and its history goes in as one prepared statement: Table 1's runs log
 about 300 points each, and an entity, a check and a parameter set a point were most of a
-run's write (8.6 ms a run against 5.8, measured alone). For jobs.table1,
+run's write (``start_child`` + ``finish_child`` alone, 306 points: 6.1-6.3 ms a run
+against 9.2-10.2). For jobs.table1,
 ``child_runs`` reads a sweep's runs in four queries, and ``curves`` one metric of many runs
 in one core query where the client API has one call per run and metric.
 
@@ -168,7 +169,7 @@ class SqlWriter:
         """Params, metrics (``series``: each a key, its values and steps and one timestamp,
         as tracking.Series; history and latest), tags and ``status`` with the end time. All
         or nothing: a run is never left half-logged, and a retry after a failure redoes it."""
-        history, latest = self._metric_rows(run_id, series)
+        history, newest = self._metric_rows(run_id, series)
         # each param and tag as log_batch checks it; its count limits (1,000 metrics a
         # request) are for request sizes, which one transaction does not have
         _, params, tags = _validate_batch_log_data([], list(params), list(tags))
@@ -178,18 +179,18 @@ class SqlWriter:
             self._insert_params(session, run_id, params)
             if history:  # a point logged before is kept once, as MLflow does
                 session.exec_driver_sql(self._insert_history, history)
-                self._update_latest(session, run_id, latest)
+                self._update_latest(session, run_id, newest)
             self._upsert_tags(session, run_id, tags)
 
     @staticmethod
     def _metric_rows(run_id: str, series: Sequence) -> tuple[list[tuple], list[dict]]:
-        """The history rows (in HISTORY_COLUMNS' order) of every series and each key's latest
-        point, the newest by (step, timestamp, value). A series is checked as MLflow checks
-        a metric (its key, and its first point: the others have that point's types), and
-        stored as MLflow stores a value (NaN as 0 with is_nan; an infinity as the largest
-        float of its sign)."""
+        """The history rows (in HISTORY_COLUMNS' order) of every series, and each series'
+        newest point by (step, timestamp, value) (``_update_latest`` keeps a key's newest). A
+        series is checked as MLflow checks a metric (its key, and its first point: the others
+        have that point's types), and stored as MLflow stores a value (NaN as 0 with is_nan;
+        an infinity as the largest float of its sign)."""
         history: list[tuple] = []
-        latest: dict[str, dict] = {}
+        newest: list[dict] = []
         for s in series:
             values = np.asarray(s.values, dtype=np.float64)
             steps = np.asarray(s.steps, dtype=np.int64)
@@ -206,11 +207,9 @@ class SqlWriter:
                                                 is_nan.tolist(), strict=True)]
             history += rows
             key, value, timestamp, _, step, nan = max(rows, key=lambda r: (r[4], r[2], r[1]))
-            row = {"run_uuid": run_id, "key": key, "value": value, "timestamp": timestamp,
-                   "step": step, "is_nan": nan}
-            if key not in latest or _newer(row, latest[key]):
-                latest[key] = row
-        return history, list(latest.values())
+            newest.append({"run_uuid": run_id, "key": key, "value": value,
+                           "timestamp": timestamp, "step": step, "is_nan": nan})
+        return history, newest
 
     def _end(self, session, run_id: str, status: str) -> None:
         """First, so a missing or deleted run fails the transaction before anything else."""
