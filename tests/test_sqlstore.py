@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import sqlite3
+import time
 
 import numpy as np
 import pytest
@@ -212,6 +213,41 @@ def test_child_runs_are_what_search_runs_returns(trackers):
         assert a.info.to_proto() == b.info.to_proto()
         assert (a.data.params, a.data.tags) == (b.data.params, b.data.tags)
         assert repr(sorted(a.data.metrics.items())) == repr(sorted(b.data.metrics.items()))
+
+
+def test_the_look_for_rival_sweeps_is_what_the_clients_searches_find(trackers):
+    """Tracker.rivals decides whether a sweep checks every lease: on the SQLite store it asks
+    one query where the client asks two searches. Both must say the same of every kind of
+    other run: none, a sweep that ended before this one planned or after, one whose driver
+    is gone or fell silent or is at work elsewhere, a deleted one, a child run."""
+    slow, fast, specs = trackers
+    mine = fast.start_parent(name="mine", tags={}, params={"a": 1}, artifacts={})
+    now_ms = int(time.time() * 1000)
+    for tracker in (slow, fast):
+        tracker.planned_ms = now_ms - 60_000
+
+    def verdicts(expected: bool, what: str) -> None:
+        got = {"client": slow.rivals(mine), "sqlstore": fast.rivals(mine)}
+        assert got == {"client": expected, "sqlstore": expected}, what
+
+    verdicts(False, "a sweep alone (its own parent RUNNING, its driver this process)")
+    fast.start_child(specs[0], mine, {})
+    verdicts(False, "its own RUNNING child run")
+    before = fast.start_parent(name="before", tags={}, params={}, artifacts={})
+    fast.client.set_terminated(before, vocab.FINISHED, end_time=now_ms - 120_000)
+    verdicts(False, "a sweep that ended before this one planned")
+    gone = fast.start_parent(name="gone", tags={}, params={}, artifacts={})
+    verdicts(False, "a RUNNING sweep whose driver is gone (this process: its sweeps are over)")
+    elsewhere = fast.start_parent(name="elsewhere", tags={}, params={}, artifacts={})
+    fast.client.set_tag(elsewhere, vocab.TAG_DRIVER, "elsewhere.invalid:1")
+    fast.client.set_tag(elsewhere, vocab.TAG_HEARTBEAT, f"{time.time() - 2 * vocab.LEASE_S:.0f}")
+    verdicts(False, "a RUNNING sweep of another host whose heartbeat stopped")
+    fast.client.set_tag(elsewhere, vocab.TAG_HEARTBEAT, f"{time.time():.0f}")
+    verdicts(True, "a RUNNING sweep at work on another host")
+    fast.client.delete_run(elsewhere)
+    verdicts(False, "a deleted sweep")
+    fast.client.set_terminated(gone, vocab.FAILED)
+    verdicts(True, "a sweep that ended since this one planned")
 
 
 def test_experiment_opens_on_runs_in_mlflow_ui(tmp_store):

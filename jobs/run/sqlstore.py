@@ -273,6 +273,29 @@ class SqlWriter:
             session.execute(self.runs.update().where(self.runs.c.run_uuid == run_id).values(
                 name=values[MLFLOW_RUN_NAME]))
 
+    # --- the look for rival sweeps (Tracker.rivals), every RIVALS_POLL_S of a sweep ---------
+    def other_sweeps(self, experiment_id: str, parent_run_id: str, ended_since_ms: int) -> list:
+        """The live sweeps' parent runs of the experiment besides ``parent_run_id`` that are
+        RUNNING or ended at or after ``ended_since_ms``, each with its info and tags (no
+        params or metrics), in one query and a second only for what it found. The client's
+        two searches for the same build every run they find whole, this sweep's own parent
+        (its whole config) among them: 18 ms a poll, 0.7 CPU-s of Table 1's sweep."""
+        runs, tags = self.runs, self.tags
+        sweep_ids = select(tags.c.run_uuid).where(tags.c.key == vocab.TAG_ROLE,
+                                                  tags.c.value == vocab.ROLE_SWEEP)
+        with self._transaction() as session:
+            infos = session.execute(select(runs).where(
+                runs.c.experiment_id == int(experiment_id), runs.c.lifecycle_stage == "active",
+                runs.c.run_uuid != parent_run_id, runs.c.run_uuid.in_(sweep_ids),
+                (runs.c.status == vocab.RUNNING) | (runs.c.end_time >= ended_since_ms),
+            )).all()
+            found = {r.run_uuid: [] for r in infos}
+            if found:
+                for r in session.execute(select(tags).where(tags.c.run_uuid.in_(list(found)))):
+                    found[r.run_uuid].append(RunTag(r.key, r.value))
+        return [Run(_run_info(r, found[r.run_uuid]), RunData(tags=found[r.run_uuid]))
+                for r in infos]
+
 
 def child_runs(store, experiment_id: str, parent_run_id: str, chunk: int = 500) -> list:
     """What ``client.search_runs([experiment_id], "tags.`mlflow.parentRunId` = '<parent>'",
@@ -303,13 +326,19 @@ def child_runs(store, experiment_id: str, parent_run_id: str, chunk: int = 500) 
     out = []
     for r in infos:
         metrics_, params_, tags_ = data[r.run_uuid]
-        name = r.name or next((t.value for t in tags_ if t.key == MLFLOW_RUN_NAME), None)
-        info = RunInfo(run_id=r.run_uuid, run_name=name, experiment_id=str(r.experiment_id),
-                       user_id=r.user_id, status=r.status, start_time=r.start_time,
-                       end_time=r.end_time, lifecycle_stage=r.lifecycle_stage,
-                       artifact_uri=r.artifact_uri)
+        info = _run_info(r, tags_)
         out.append(Run(info, RunData(metrics=metrics_, params=params_, tags=tags_)))
     return out
+
+
+def _run_info(r, tags: Sequence = ()) -> RunInfo:
+    """The RunInfo of a row of the runs table (its name from the tag, as MLflow does, where
+    the row has none)."""
+    name = r.name or next((t.value for t in tags if t.key == MLFLOW_RUN_NAME), None)
+    return RunInfo(run_id=r.run_uuid, run_name=name, experiment_id=str(r.experiment_id),
+                   user_id=r.user_id, status=r.status, start_time=r.start_time,
+                   end_time=r.end_time, lifecycle_stage=r.lifecycle_stage,
+                   artifact_uri=r.artifact_uri)
 
 
 class Point(NamedTuple):

@@ -390,6 +390,12 @@ class Tracker:
         """Is another sweep at work on this experiment (RUNNING with a live driver), or did
         one end since this sweep planned? Only then are leases checked (``holder``): one
         query per poll instead of one per run."""
+        if self.sql is not None:
+            others = self._retry("look up sweeps", lambda: self.sql.other_sweeps(
+                self.experiment_id, parent_id, self.planned_ms))
+            return any((r.info.end_time or -1) >= self.planned_ms
+                       or (r.info.status == vocab.RUNNING and self.sweep_live(r))
+                       for r in others)
         sweep = f"tags.`{vocab.TAG_ROLE}` = '{vocab.ROLE_SWEEP}'"
         running = self._retry("look up sweeps", lambda: self.client.search_runs(
             [self.experiment_id], f"{sweep} and attributes.status = '{vocab.RUNNING}'",
