@@ -13,10 +13,13 @@ others wait on the cache's lock and then load), then runs.
 
 from __future__ import annotations
 
+import contextlib
+import importlib.abc
 import os
 import socket
+import sys
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import ray
@@ -60,7 +63,8 @@ class WorkerCore:
         """Compile or load the kernels of `learners` ((name, options) pairs); the seconds
         spent compiling or waiting for another process's compile (0: loaded). A kernel that
         does not compile raises qlambda.KernelCompileError."""
-        return qlambda.warm_up(list(learners), step_api=False)
+        with without_blas_probe():
+            return qlambda.warm_up(list(learners), step_api=False)
 
     def maze(self, spec: RunSpec):
         key = tuple(sorted(spec.maze_kwargs().items()))
@@ -90,6 +94,35 @@ class WorkerCore:
             "worker": self.identity,
             "wall_s": time.perf_counter() - started,
         }
+
+
+class _Refused(importlib.abc.MetaPathFinder):
+    def __init__(self, name: str):
+        self.name = name
+
+    def find_spec(self, fullname: str, path: Any = None, target: Any = None) -> None:
+        if fullname == self.name:
+            raise ModuleNotFoundError(f"{fullname}: not while numba loads (worker.py)",
+                                      name=fullname)
+
+
+@contextlib.contextmanager
+def without_blas_probe() -> Iterator[None]:
+    """While this lasts, scipy.linalg cannot be imported, if numba has not yet loaded its
+    array functions. Loading them (the first kernel an actor loads) imports scipy.linalg
+    only to learn whether np.convolve and np.correlate may call BLAS: 0.26 CPU-s of each
+    actor's start, for functions no qlambda kernel calls. Without it numba gives those two
+    its own loops; whatever else needs BLAS (np.dot, ...) imports scipy.linalg when it is
+    compiled, as always, and so does any later import."""
+    if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
+        yield
+        return
+    refused = _Refused("scipy.linalg")
+    sys.meta_path.insert(0, refused)
+    try:
+        yield
+    finally:
+        sys.meta_path.remove(refused)
 
 
 def actor_class(cls: type = WorkerCore, ship_code: bool = False, spread: bool = False):
