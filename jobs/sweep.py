@@ -13,11 +13,16 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass, field
 
-from jobs.cli import cli_errors, exit_fast
-from jobs.errors import UserError, one_line
 from jobs.report.standby import Standby, StandbyLost
-from jobs.run.config import compose_config, print_cfg, resolve
-from jobs.run.grid import parse_sweep
+
+# The command starts its report's standby before anything else: the imports below take 0.6 s
+# on one core while the other idles, and the standby's own imports use it (see _main)
+EARLY_STANDBY = Standby.start() if __name__ == "__main__" else None
+
+from jobs.cli import cli_errors, exit_fast  # noqa: E402
+from jobs.errors import UserError, one_line  # noqa: E402
+from jobs.run.config import compose_config, print_cfg, resolve  # noqa: E402
+from jobs.run.grid import parse_sweep  # noqa: E402
 
 PROG = "python -m jobs.sweep"
 
@@ -117,7 +122,17 @@ def _built_in_standby(standby, prepared) -> tuple[str, dict] | None:
         return None
 
 
-def _main(argv: list[str]) -> int:
+def _main(argv: list[str], standby: Standby | None = None) -> int:
+    """The command; ``standby`` is a report standby started already (EARLY_STANDBY), closed
+    here as soon as the sweep turns out not to want it, else at the end."""
+    try:
+        return _sweep_with(argv, standby)
+    finally:
+        if standby is not None:
+            standby.close()
+
+
+def _sweep_with(argv: list[str], early: Standby | None) -> int:
     args = parse_args(argv)
     if args.help:
         print(USAGE, end="")
@@ -135,20 +150,24 @@ def _main(argv: list[str]) -> int:
     # input answer in about 1 s, without the wings' 4 s of imports (python -X importtime:
     # mlflow 1.6 s, scipy.stats 1.1 s, matplotlib 0.9 s, ray 0.4 s). The report wing's are
     # done meanwhile in a process of its own, at the lowest priority (jobs.report.standby).
-    standby = Standby.start() if sweep.report and not sweep.dry_run else None
+    standby = None
+    if sweep.report and not sweep.dry_run:
+        standby = early or Standby.start()
+    elif early is not None:
+        early.close()  # no report: its imports would only take CPU from the sweep
     try:
         from jobs.run.sweep import run_sweep
 
         return run_sweep(sweep, then=lambda done: report_step(done, standby))
     finally:
-        if standby is not None:
+        if standby is not None and standby is not early:
             standby.close()
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, standby: Standby | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    return cli_errors(_main, argv, PROG)
+    return cli_errors(lambda args: _main(args, standby), argv, PROG)
 
 
 if __name__ == "__main__":
-    exit_fast(main())
+    exit_fast(main(standby=EARLY_STANDBY))

@@ -183,3 +183,70 @@ def test_the_sweep_builds_the_report_itself_when_its_standby_is_lost(recorded, m
     assert "warning: the Table 1 report failed: the store is gone" in err, err
     assert len(built) == 1, "a report that failed in the standby is not built twice"
     assert len(logged) == 1, "nor logged"
+
+
+class Given(Standby):
+    """A standby handed to the command (as ``python -m jobs.sweep`` hands it the one it
+    started first, EARLY_STANDBY): it notes when it was closed."""
+
+    def __init__(self):
+        super().__init__(subprocess.Popen([sys.executable, "-c", READY], stdin=subprocess.PIPE,
+                                          stdout=subprocess.PIPE, text=True, bufsize=1))
+        self.closed_while: str | None = None
+        self.phase = "composing"
+
+    def close(self) -> None:
+        self.closed_while = self.closed_while or self.phase
+        super().close()
+
+
+@pytest.mark.parametrize("argv, wanted", [
+    (["--help"], False), (["experiment=smoke", "--dry-run"], False),
+    (SMOKE, False), (["experiment=smoke", "report=true"], True)])  # SMOKE: report=false
+def test_the_commands_early_standby_serves_its_report_or_is_closed_first(argv, wanted,
+                                                                        monkeypatch):
+    """The command's standby, started before its imports, is the one its report gets; a
+    command without a report closes it before any run starts (its imports would take CPU
+    from the runs), and every command closes it by its end."""
+    given, seen = Given(), {}
+
+    def run_sweep(sweep, then):
+        given.phase = "running"
+        seen["report's standby"] = getattr(then, "__closure__", None) and next(
+            (c.cell_contents for c in then.__closure__ if isinstance(c.cell_contents, Standby)),
+            None)
+        return 0
+
+    monkeypatch.setattr(driver, "run_sweep", run_sweep)
+    monkeypatch.setattr(Standby, "start", classmethod(lambda cls: pytest.fail(
+        "a second standby was started beside the one the command was given")))
+    assert sweep_mod.main(argv, standby=given) == 0
+    assert given.closed_while == ("running" if wanted else "composing"), given.closed_while
+    if wanted:
+        assert seen["report's standby"] is given, "the report went to another standby"
+    assert given.proc.poll() is not None, "the standby outlived the command"
+
+
+def test_the_command_leaves_no_standby_behind_when_it_answers_at_once():
+    """``python -m jobs.sweep`` starts its standby first: --help and bad input end it too."""
+    for args in (["--help"], ["experiment=nope"]):
+        proc = subprocess.Popen([sys.executable, "-m", "jobs.sweep", *args],
+                                env=subprocess_env(), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        children = []
+        while proc.poll() is None:
+            children = children or [p for p in Path("/proc").iterdir() if p.name.isdigit()
+                                    and _parent(p) == proc.pid]
+            time.sleep(0.01)
+        proc.communicate()
+        assert children, f"{args}: the command started no standby"
+        time.sleep(0.5)
+        alive = [p.name for p in children if p.exists()]
+        assert not alive, f"{args}: its standby (pid {alive}) outlived the command"
+
+
+def _parent(proc_dir: Path) -> int | None:
+    try:
+        return int((proc_dir / "stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
