@@ -1,9 +1,10 @@
 """The lean private local Ray (jobs.run.local_ray): its wait for the raylet's registration,
-faked and real, and its minimal dashboard agent."""
+faked and real, and its minimal dashboard agent, started without its modules."""
 
 from __future__ import annotations
 
 import itertools
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -98,5 +99,19 @@ def test_the_lean_head_is_registered_before_rays_own_wait_and_its_agent_is_minim
         command = _agent_command(raylet.pid)
         assert "--minimal" in command.split(), \
             f"the lean head's dashboard agent must be minimal: {command}"
+        assert command.split()[1:3] == ["-u", local_ray.LEAN_AGENT], \
+            f"the lean head's dashboard agent must start through its launcher: {command}"
+        log = Path(ray._private.worker._global_node.get_logs_dir_path()) / "dashboard_agent.log"
+        deadline = time.monotonic() + 30
+        while "Loaded 0 modules." not in _text(log) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert "Loaded 0 modules." in _text(log), f"the agent loaded modules: {_text(log)}"
+        time.sleep(1)  # the plain agent's event module logs an error every few seconds
+        errors = [line for line in _text(log).splitlines() if "ERROR" in line]
+        assert not errors, f"the lean head's dashboard agent logged errors: {errors}"
     finally:
         ray.shutdown()
+
+
+def _text(path: Path) -> str:
+    return path.read_text(errors="replace") if path.exists() else ""

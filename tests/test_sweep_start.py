@@ -83,6 +83,8 @@ def test_a_local_ray_that_does_not_start_is_tried_once_more_then_reported(monkey
     assert "timed out during startup" in message, f"Ray's own cause is missing: {message}"
     assert "logs" in message and "raylet.out" in message, f"no log folder named: {message}"
     assert "starting it once more" in capsys.readouterr().err, "the retry must be announced"
+    assert [c["log_to_driver"] for c in calls] == [False, True], \
+        "the lean head first, then Ray's own full start (its log monitor copies to the driver)"
 
     calls.clear()
 

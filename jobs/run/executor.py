@@ -116,11 +116,12 @@ class RayCluster:
 
     def _start_local(self) -> None:
         """ray.init of a private local Ray, tried once more if it fails (it sometimes does on
-        a loaded machine: "The current node timed out during startup")."""
+        a loaded machine: "The current node timed out during startup"), then with Ray's own
+        full start (jobs.run.local_ray: the lean head leans on Ray's private API)."""
         opts = self.opts
         for attempt in range(1 + RESTARTS):
             try:
-                with local_ray.lean_head(opts.dashboard) as lean:
+                with local_ray.lean_head(opts.dashboard or attempt > 0) as lean:
                     ray.init(address="local", num_cpus=opts.num_cpus or os.cpu_count() or 1,
                              include_dashboard=opts.dashboard, logging_level=logging.WARNING,
                              log_to_driver=not lean,

@@ -18,20 +18,28 @@ next second (``get_node`` took 2.0 s of a 2.7 s ``ray.init``). The lean head ask
 Its dashboard agent starts minimal (no gRPC or HTTP server: they serve the dashboard's API
 server). Ray passes ``--minimal`` where the dashboard's packages are missing, and finding out
 imported them into the sweep's process (0.4 s of ``ray.init``, before the raylet starts).
+The agent also runs without its modules (jobs/run/lean_agent.py: node reports, job
+submission, logs, events for a dashboard there is none of): 1 CPU-s less at the start, when
+both cores are busy, and about 0.6 CPU-s less over Table 1's sweep.
 
 ``ray.init`` has no options for these, so the head node is Ray's own ``Node`` with those
 starts left out, swapped in for the one call (Ray's private API: if it moved, the
-plain start). ``cluster.dashboard=true`` keeps Ray's full start; a cluster is never touched.
+plain start). ``cluster.dashboard=true`` keeps Ray's full start, and so does the second try
+when a lean start failed; a cluster is never touched.
 """
 
 from __future__ import annotations
 
 import contextlib
+import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import ray
+
+LEAN_AGENT = str(Path(__file__).with_name("lean_agent.py"))  # the agent's launcher
 
 
 def system_config(dashboard: bool) -> dict[str, Any]:
@@ -80,9 +88,9 @@ def lean_node_class() -> type | None:
 
 @contextlib.contextmanager
 def _minimal_agent() -> Iterator[None]:
-    """While this lasts, Ray starts the raylet's dashboard agent with ``--minimal``: Ray's
-    test for the dashboard's packages (``get_dashboard_dependency_error``) says they are
-    missing, without importing them."""
+    """While this lasts, Ray starts the raylet's dashboard agent with ``--minimal`` (Ray's
+    test for the dashboard's packages, ``get_dashboard_dependency_error``, says they are
+    missing, without importing them) and through LEAN_AGENT (no modules)."""
     utils = ray._private.utils
     plain = getattr(utils, "get_dashboard_dependency_error", None)
     if plain is None:  # Ray's private API moved: its own choice
@@ -90,9 +98,37 @@ def _minimal_agent() -> Iterator[None]:
         return
     utils.get_dashboard_dependency_error = lambda: ImportError("a lean head: no dashboard")
     try:
-        yield
+        with _agent_launched_lean():
+            yield
     finally:
         utils.get_dashboard_dependency_error = plain
+
+
+@contextlib.contextmanager
+def _agent_launched_lean() -> Iterator[None]:
+    """While this lasts, the dashboard agent's command is ``python -u LEAN_AGENT agent.py
+    ...``: Ray's command builder (``_build_python_executable_command_memory_profileable``)
+    gives the agent's interpreter, followed by LEAN_AGENT, unless it asks for more than the
+    plain interpreter (a memory profiler) or Ray's private API moved (then Ray's own)."""
+    services = ray._private.services
+    build = "_build_python_executable_command_memory_profileable"
+    plain = getattr(services, build, None)
+    agent = getattr(getattr(services, "ray_constants", None), "PROCESS_TYPE_DASHBOARD_AGENT", None)
+    if plain is None or agent is None:
+        yield
+        return
+
+    def command(component: str, *args: Any, **kwargs: Any) -> list[str]:
+        built = plain(component, *args, **kwargs)
+        if component == agent and built in ([sys.executable], [sys.executable, "-u"]):
+            return [*built, LEAN_AGENT]
+        return built
+
+    setattr(services, build, command)
+    try:
+        yield
+    finally:
+        setattr(services, build, plain)
 
 
 REGISTER_POLL_S = 0.02  # how often the GCS is asked whether the new raylet has registered
