@@ -124,43 +124,38 @@ def _built_in_standby(standby, prepared) -> tuple[str, dict] | None:
 
 def _main(argv: list[str], standby: Standby | None = None) -> int:
     """The command; ``standby`` is a report standby started already (EARLY_STANDBY), closed
-    here as soon as the sweep turns out not to want it, else at the end."""
+    as soon as the sweep turns out not to want it, else at the end."""
     try:
-        return _sweep_with(argv, standby)
-    finally:
-        if standby is not None:
-            standby.close()
-
-
-def _sweep_with(argv: list[str], early: Standby | None) -> int:
-    args = parse_args(argv)
-    if args.help:
-        print(USAGE, end="")
-        return 0
-    cfg = compose_config(args.overrides, args.config_dir, with_hydra=args.cfg in ("hydra", "all"))
-    if args.cfg:
-        return print_cfg(cfg, args.cfg)
-    config = resolve(cfg)
-    if args.dry_run:
-        config["dry_run"] = True
-    if args.debug:
-        config["debug"] = True
-    sweep = parse_sweep(config)
-    # The run and report wings are imported once the config is valid: --help, --cfg and bad
-    # input answer in about 1 s, without the wings' 4 s of imports (python -X importtime:
-    # mlflow 1.6 s, scipy.stats 1.1 s, matplotlib 0.9 s, ray 0.4 s). The report wing's are
-    # done meanwhile in a process of its own, at the lowest priority (jobs.report.standby).
-    standby = None
-    if sweep.report and not sweep.dry_run:
-        standby = early or Standby.start()
-    elif early is not None:
-        early.close()  # no report: its imports would only take CPU from the sweep
-    try:
+        args = parse_args(argv)
+        if args.help:
+            print(USAGE, end="")
+            return 0
+        cfg = compose_config(args.overrides, args.config_dir,
+                             with_hydra=args.cfg in ("hydra", "all"))
+        if args.cfg:
+            return print_cfg(cfg, args.cfg)
+        config = resolve(cfg)
+        if args.dry_run:
+            config["dry_run"] = True
+        if args.debug:
+            config["debug"] = True
+        sweep = parse_sweep(config)
+        # The run and report wings are imported once the config is valid: --help, --cfg and
+        # bad input answer in about 1 s, without the wings' 4 s of imports (python -X
+        # importtime: mlflow 1.6 s, scipy.stats 1.1 s, matplotlib 0.9 s, ray 0.4 s). The
+        # report wing's are done meanwhile in a process of its own, at the lowest priority
+        # (jobs.report.standby).
+        if not sweep.report or sweep.dry_run:
+            if standby is not None:
+                standby.close()  # no report: its imports would only take CPU from the sweep
+            standby = None
+        elif standby is None:
+            standby = Standby.start()
         from jobs.run.sweep import run_sweep
 
         return run_sweep(sweep, then=lambda done: report_step(done, standby))
     finally:
-        if standby is not None and standby is not early:
+        if standby is not None:
             standby.close()
 
 

@@ -212,12 +212,12 @@ def test_the_commands_early_standby_serves_its_report_or_is_closed_first(argv, w
 
     def run_sweep(sweep, then):
         given.phase = "running"
-        seen["report's standby"] = getattr(then, "__closure__", None) and next(
-            (c.cell_contents for c in then.__closure__ if isinstance(c.cell_contents, Standby)),
-            None)
+        then("the recorded sweep")
         return 0
 
     monkeypatch.setattr(driver, "run_sweep", run_sweep)
+    monkeypatch.setattr(sweep_mod, "report_step",
+                        lambda done, standby=None: seen.update({"report's standby": standby}))
     monkeypatch.setattr(Standby, "start", classmethod(lambda cls: pytest.fail(
         "a second standby was started beside the one the command was given")))
     assert sweep_mod.main(argv, standby=given) == 0

@@ -18,11 +18,10 @@ core = WorkerCore()
 core.warm(learners_of(load_sweep({SMOKE!r}).specs))
 seen = {{"arraymath": "numba.np.arraymath" in sys.modules,
          "linalg": "scipy.linalg" in sys.modules,
-         "refused": [f for f in sys.meta_path if type(f).__name__ == "_Refused"]}}
+         "refused": sum(type(f).__name__ == "_Refused" for f in sys.meta_path)}}
 import numba, numpy as np
 dot = numba.njit(lambda a, b: np.dot(a, b))
 seen["dot"] = float(dot(np.arange(3.0), np.arange(3.0)))
-seen["refused"] = len(seen["refused"])
 print(json.dumps(seen))
 """
 

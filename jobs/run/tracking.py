@@ -393,8 +393,7 @@ class Tracker:
         if self.sql is not None:
             others = self._retry("look up sweeps", lambda: self.sql.other_sweeps(
                 self.experiment_id, parent_id, self.planned_ms))
-            return any((r.info.end_time or -1) >= self.planned_ms
-                       or (r.info.status == vocab.RUNNING and self.sweep_live(r))
+            return any((r.info.end_time or -1) >= self.planned_ms or self.sweep_live(r)
                        for r in others)
         sweep = f"tags.`{vocab.TAG_ROLE}` = '{vocab.ROLE_SWEEP}'"
         running = self._retry("look up sweeps", lambda: self.client.search_runs(
