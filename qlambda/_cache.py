@@ -26,12 +26,13 @@ import fcntl
 import hashlib
 import os
 import pathlib
+import platform
 import shutil
-from collections.abc import Callable
+import sys
+from collections.abc import Callable, Iterable
 from contextlib import contextmanager
 
 import platformdirs
-from numba.core import caching
 
 KEPT = 4
 PACKAGE = pathlib.Path(__file__).resolve().parent
@@ -62,32 +63,6 @@ def folder() -> pathlib.Path:
     if _FOLDER is None:
         _FOLDER = root() / f"kernels-{source_hash()}"
     return _FOLDER
-
-
-class PackageLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
-    """numba's locator for qlambda's functions: the source version's folder, then the
-    module's path inside the package (numba's mixin supplies the content stamp)."""
-
-    def __init__(self, py_func, py_file, inside):
-        self._py_file = py_file
-        self._lineno = py_func.__code__.co_firstlineno
-        self._cache_path = str(folder() / "qlambda" / inside)
-
-    def get_cache_path(self):
-        return self._cache_path
-
-    @classmethod
-    def from_function(cls, py_func, py_file):
-        try:
-            inside = pathlib.Path(py_file).resolve().parent.relative_to(PACKAGE)
-        except ValueError:
-            return None  # not ours
-        locator = cls(py_func, py_file, inside)
-        try:
-            locator.ensure_cache_path()
-        except OSError:  # unwritable: numba's other locators take it
-            return None
-        return locator
 
 
 def is_cached(dispatcher) -> bool:
@@ -131,6 +106,74 @@ def compile_lock(on_wait: Callable[[str], None] | None = None):
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+# --- marks: what the cache holds, as a process that compiled or loaded it wrote down ------
+# A sweep's driver only makes sure the cache holds its kernels (its actors load them). numba
+# can tell, but importing numba to ask costs the driver most of a second of CPU; a mark
+# tells without it. A mark that is wrong after all (numba's files removed by hand) costs a
+# compile in the actor that loads them, under the same lock, not a wrong result.
+
+def machine_stamp() -> str:
+    """What numba's cache entries depend on besides the source (the folder's name holds its
+    hash, and numba stamps each file by its content): numba's, llvmlite's and Python's
+    versions and the CPU."""
+    from importlib import metadata
+
+    parts = [sys.version, platform.machine(), _cpu()]
+    for dist in ("numba", "llvmlite"):
+        try:
+            parts.append(metadata.version(dist))
+        except metadata.PackageNotFoundError:
+            parts.append("-")
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+
+
+def _cpu() -> str:
+    try:
+        with open("/proc/cpuinfo") as info:
+            return "".join(sorted({line for line in info
+                                   if line.startswith(("model name", "flags"))}))
+    except OSError:
+        return platform.processor()
+
+
+def _mark(module_name: str, step_api: bool) -> pathlib.Path:
+    return folder() / "marks" / f"{module_name}.{'step' if step_api else 'run'}"
+
+
+def marked(module_names: Iterable[str], step_api: bool) -> bool:
+    """Whether the kernels of every module in `module_names` (with the step API's if
+    `step_api`) were compiled or loaded from this folder by a process on this machine, with
+    this numba and these source files. Reads files only: no numba."""
+    apis = (True,) if step_api else (False, True)  # the step API's warm-up holds the run's
+    try:
+        stamp = machine_stamp()
+        return all(any(_read(_mark(name, api)) == stamp for api in apis)
+                   for name in module_names)
+    except OSError:
+        return False
+
+
+def _read(path: pathlib.Path) -> str | None:
+    try:
+        return path.read_text()
+    except FileNotFoundError:
+        return None
+
+
+def mark(module_names: Iterable[str], step_api: bool) -> None:
+    """Mark the kernels of `module_names` as in the cache (see marked)."""
+    try:
+        stamp = machine_stamp()
+        for name in module_names:
+            path = _mark(name, step_api)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fresh = path.with_name(f"{path.name}.{os.getpid()}")
+            fresh.write_text(stamp)
+            os.replace(fresh, path)  # whole or not at all, for a reader in another process
+    except OSError:  # an unwritable cache: the next check asks numba
+        pass
+
+
 def _last_imported(path: pathlib.Path) -> float:
     try:
         return path.stat().st_mtime
@@ -149,12 +192,15 @@ def prune(current: pathlib.Path, kept: int = KEPT) -> None:
 
 
 def configure() -> None:
+    """Put PackageLocator first among numba's cache locators (jit.py does, before any kernel
+    module defines a compiled function) and mark this source version's folder as used."""
+    from numba.core import caching
+
+    from ._locator import PackageLocator
+
     if PackageLocator not in caching.CacheImpl._locator_classes:
         caching.CacheImpl._locator_classes.insert(0, PackageLocator)
     try:
         prune(folder())
     except OSError:  # an unwritable root: numba falls back to its own cache locations
         pass
-
-
-configure()  # on import, before any module of the package defines a compiled function

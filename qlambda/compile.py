@@ -11,6 +11,7 @@ line that names numba and the kernel.
 
 from __future__ import annotations
 
+import importlib
 import time
 from collections.abc import Callable, Iterable, Mapping
 from types import ModuleType
@@ -18,10 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from . import _cache, loop
-from .experiment import Schedule, run_learner
-from .jit import compiling, kernel_label
-from .learners import REGISTRY, Learner, entry, options_of
+from . import _cache
+from .learners import REGISTRY, entry, options_of
 from .maze import generate_maze
 
 TINY = dict(index=0, size=4, blocked=0.0)
@@ -38,19 +37,21 @@ def variants(names: Iterable[str] | None = None) -> list[tuple[str, dict]]:
     return [(name, dict(v)) for name in chosen for v in entry(name).variants]
 
 
-def kernel_modules(learners: Learners = None) -> dict[ModuleType, tuple[str, dict]]:
-    """The kernel modules `learners` run on, each with a (name, options) that selects it."""
+def modules(learners: Learners = None) -> dict[str, tuple[str, dict]]:
+    """The kernel modules `learners` run on, by name ("qlambda.learners.fast"), each with a
+    (name, options) that selects it; none is imported."""
     found = {}
     for item in variants() if learners is None else learners:
         name, options = (item, {}) if isinstance(item, str) else (item[0], dict(item[1]))
         options = {**TINY_OPTIONS, **options}
-        found.setdefault(entry(name).kernel_module(options_of(name, **options)), (name, options))
+        module = entry(name).kernel_module_name(options_of(name, **options))
+        found.setdefault(f"{__package__}.learners.{module}", (name, options))
     return found
 
 
-def modules(learners: Learners = None) -> dict[str, tuple[str, dict]]:
-    """kernel_modules by module name."""
-    return {module.__name__: chosen for module, chosen in kernel_modules(learners).items()}
+def kernel_modules(learners: Learners = None) -> dict[ModuleType, tuple[str, dict]]:
+    """modules, imported (and numba with them)."""
+    return {importlib.import_module(name): chosen for name, chosen in modules(learners).items()}
 
 
 def warm_up(learners: Learners = None, *, step_api: bool = True,
@@ -60,14 +61,19 @@ def warm_up(learners: Learners = None, *, step_api: bool = True,
     settle and the maze walk too. Returns the seconds spent compiling or waiting for
     another process's compile (0 when everything loaded); `progress` hears of either.
     ``load=False`` is for a process that only makes sure the disk cache holds them (a
-    sweep's driver, whose actors load them): kernels already cached are not loaded here."""
-    pending = {m: v for m, v in kernel_modules(learners).items()
-               if (m.__name__, step_api) not in _warm}
-    if not pending:
+    sweep's driver, whose actors load them): kernels already cached are not loaded here,
+    and kernels a process marked as cached (_cache.marked) are not even asked numba about,
+    so that such a process need not import numba at all."""
+    names = {n: v for n, v in modules(learners).items() if (n, step_api) not in _warm}
+    if not names or (not load and _cache.marked(names, step_api)):
         return 0.0
+    from .jit import kernel_label  # numba from here on
+
+    pending = {importlib.import_module(name): chosen for name, chosen in names.items()}
     if all(_cache.is_cached(fn) for m in pending for fn in _entry_points(m, step_api)):
         if load:  # loading: well under a second, no lock needed
             _exercise_all(pending, step_api)
+        _cache.mark(names, step_api)
         return 0.0
     started = time.perf_counter()
 
@@ -80,10 +86,13 @@ def warm_up(learners: Learners = None, *, step_api: bool = True,
             progress("compiling kernels (once per code version): "
                      f"{', '.join(map(kernel_label, pending))}")
         _exercise_all(pending, step_api)
+    _cache.mark(names, step_api)
     return time.perf_counter() - started
 
 
 def _entry_points(module: ModuleType, step_api: bool) -> list:
+    from . import loop
+
     built = loop.kernels(module)
     if not step_api:
         return [built.run_block]
@@ -91,6 +100,9 @@ def _entry_points(module: ModuleType, step_api: bool) -> list:
 
 
 def _exercise_all(pending, step_api: bool) -> None:
+    from .jit import compiling
+    from .learners.learner import Learner
+
     tiny = generate_maze(**TINY)
     for module, (name, options) in pending.items():
         with compiling(module):
@@ -100,8 +112,11 @@ def _exercise_all(pending, step_api: bool) -> None:
             _warm.add((module.__name__, True))
 
 
-def _exercise(learner: Learner, tiny, step_api: bool) -> None:
+def _exercise(learner, tiny, step_api: bool) -> None:
     """Call each kernel once, with the argument types of real use."""
+    from . import loop
+    from .experiment import Schedule, run_learner
+
     run_learner(learner, tiny, Schedule(steps=100, seed=0, monitor_every=50, final_window=50))
     if step_api:
         learner.update(0, 0, -1.0, 1, False, a_next=0)

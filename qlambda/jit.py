@@ -24,14 +24,17 @@ import numba
 from numba import njit
 from numba.core import errors
 
+from . import _cache
+from .errors import KernelCompileError  # noqa: F401 - raised here (compiling)
+
+# numba's cache for this package: every kernel module imports this one before it defines a
+# compiled function
+_cache.configure()
+
 inlined = njit(cache=True, error_model="numpy", forceinline=True)
 small_inlined = njit(cache=True, error_model="numpy", inline="always")
 compiled = njit(cache=True, error_model="numpy")
 kernel = njit(cache=True, error_model="numpy", _nrt=False)
-
-
-class KernelCompileError(RuntimeError):
-    """numba could not compile a kernel (an unsupported numba or llvmlite, say)."""
 
 
 def kernel_label(module) -> str:

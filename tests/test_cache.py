@@ -53,6 +53,16 @@ print(json.dumps(dict(package=qlambda.__file__, goals=result.goals,
 """
 
 
+# What a sweep's driver does: make sure the cache holds Q-learning's whole-run kernel, without
+# loading it; and whether that imported numba.
+CHECK = """
+import json, sys
+import qlambda
+spent = qlambda.warm_up([("q", {})], step_api=False, load=False)
+print(json.dumps(dict(package=qlambda.__file__, spent=spent, numba="numba" in sys.modules)))
+"""
+
+
 def install(site: Path, mtime: float | None = None) -> Path:
     """A copy of the package in `site`, as a clone or `pip install` writes it: new files with
     their own modification times (`mtime`, if given, for every file), no __pycache__."""
@@ -113,6 +123,26 @@ def test_a_second_install_of_the_same_code_loads_the_kernels_the_first_compiled(
     for site in (first, second):
         written = [str(p) for p in site.rglob("*") if p.suffix in (".nbi", ".nbc")]
         assert not written, f"kernels were written into the install {site}: {written[:5]}"
+
+
+def test_a_drivers_check_of_a_marked_cache_imports_no_numba_and_a_foreign_mark_asks_it(
+        tmp_path):
+    cache = tmp_path / "kernels"
+    site = install(tmp_path / "site")
+    cold = run_python(CHECK, site, cache, tmp_path, "the check on a fresh cache")
+    assert cold["spent"] > 0 and cold["numba"], f"a fresh cache was not compiled: {cold}"
+    warm = run_python(CHECK, site, cache, tmp_path, "the check after a compile")
+    assert (warm["spent"], warm["numba"]) == (0.0, False), (
+        f"the check of a cache its compile marked imported numba (or compiled): {warm}")
+    marks = list(cache.glob("kernels-*/marks/qlambda.learners.q.run"))
+    assert len(marks) == 1, f"expected one mark of q's kernel, found {marks}"
+    marks[0].write_text("another machine or numba")
+    foreign = run_python(CHECK, site, cache, tmp_path, "the check under a foreign mark")
+    assert (foreign["spent"], foreign["numba"]) == (0.0, True), (
+        f"a mark of another machine was trusted, or the cached kernel compiled again: "
+        f"{foreign}")
+    again = run_python(CHECK, site, cache, tmp_path, "the check after numba said cached")
+    assert not again["numba"], f"numba's answer was not marked for the next check: {again}"
 
 
 def test_the_kernel_folder_is_keyed_by_content_not_path_or_time(tmp_path, monkeypatch):

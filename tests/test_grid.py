@@ -57,7 +57,7 @@ def test_command_line_overrides_reach_the_grid():
 def test_null_options_record_the_cores_defaults():
     spec = next(s for s in load_sweep(["experiment=smoke"]).specs if s.algorithm == "fast")
     default = qlambda.learners.OPTIONS["rescale_threshold"].default  # the registry's
-    assert default == qlambda.learners.fast.DEFAULT_RESCALE_THRESHOLD
+    assert default == qlambda.learners.rules.DEFAULT_RESCALE_THRESHOLD
     assert spec.option("rescale_threshold") == default, "null must record the real value"
     assert spec.to_dict()["rescale_threshold"] == default
 

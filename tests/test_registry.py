@@ -5,9 +5,12 @@ its experience is fed: step by step, by the compiled replay, or by the whole-run
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
+from conftest import subprocess_env
 
 import qlambda
 from qlambda import loop, rng
@@ -43,6 +46,24 @@ def test_the_package_exposes_the_registrys_learners():
     assert set(REGISTRY) >= {"q", "fast", "pw", "naive"}, sorted(REGISTRY)
     for name, e in REGISTRY.items():
         assert e.name == name, f"registry key {name!r} holds the entry of {e.name!r}"
+
+
+def test_the_registry_and_what_reads_it_import_no_numba():
+    """A sweep's driver and its report's standby read the registry, plan runs and record
+    them; numba's import (most of a second of CPU) is for the processes that run kernels."""
+    readers = ["qlambda", "qlambda.learners", "jobs.vocab", "jobs.run.grid", "jobs.run.sweep",
+               "jobs.report.table1"]
+    script = (f"import importlib, sys\nfor name in {readers!r}:\n"
+              "    importlib.import_module(name)\n"
+              "    assert 'numba' not in sys.modules, f'importing {name} imported numba'\n"
+              "import qlambda\nassert qlambda.REGISTRY['fast'].kernel_module_name("
+              "qlambda.learners.options_of('fast', gamma=0.9, lam=0.5)) == 'fast'\n"
+              "assert 'numba' not in sys.modules, 'choosing a kernel module imported numba'\n"
+              "assert qlambda.make_learner('q', 2, 2, gamma=0.9).name == 'q'\n"
+              "assert 'numba' in sys.modules\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120, env=subprocess_env())
+    assert done.returncode == 0, done.stderr[-3000:]
 
 
 @pytest.mark.parametrize("name, options", variants(), ids=lambda v: str(v))

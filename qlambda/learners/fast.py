@@ -82,7 +82,6 @@ from .fast_common import (
 EPOCH_RING = 1 << 16  # slots; a state's epoch is settled before its slot is reused
 MAX_LIVE_EPOCHS = 128  # more, and every state is settled: closing an epoch stays O(128) (the
 # default keeps ~4 live; trace_floor = 0 ~log(1e-280) / log(rescale_threshold), 47 at 1e-6)
-DEFAULT_RESCALE_THRESHOLD = 1e-6
 NEGLIGIBLE_FACTOR = 1e-280  # an epoch's traces scaled below it are dropped, trace_floor or not
 
 # The state (fast_common.py's layout, and):

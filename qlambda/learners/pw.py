@@ -32,8 +32,6 @@ F_TRACE, F_ALPHA = 0, 1  # l(s, a); alpha_k(s, a) of its latest occurrence (rate
 I_VISITS = 0
 G_GAMMA, G_GAMMA_LAMBDA, G_CUTOFF, G_ALPHA0, G_BETA = 0, 1, 2, 3, 4
 C_REPLACING, C_OWN_RATE = 2, 3
-RATES = ("current", "own")
-DEFAULT_CUTOFF = 0.01  # epsilon: the paper's value is illegible; 0.01 is ours (NOTES.md)
 
 
 def new_state(n_states, n_actions, *, gamma, lam, alpha0, beta, cutoff, replacing,

@@ -46,19 +46,10 @@ ones: trace must be "accumulating", the default, which here means dutch).
 from ..jit import inlined
 from .lazy_td import C_PENDING, NEEDS_NEXT_ACTION, TRUE_ONLINE, prepare, settle, td_update
 from .lazy_td import new_state as _lazy_state
+from .rules import check_true_online as check
 
 __all__ = ["C_PENDING", "NEEDS_NEXT_ACTION", "check", "new_state", "prepare", "settle",
            "update"]
-
-
-def check(params):
-    """Refuse what the lazy form is not exact for (see the module docstring)."""
-    if params["beta"] != 0:
-        raise ValueError(f"beta must be 0 for true online Sarsa(lambda) (exact with a "
-                         f"constant alpha only), got {params['beta']!r}")
-    if params.get("trace", "accumulating") != "accumulating":
-        raise ValueError(f"trace must be 'accumulating' for true online Sarsa(lambda) (its "
-                         f"traces are dutch), got {params['trace']!r}")
 
 
 def new_state(n_states, n_actions, **params):
