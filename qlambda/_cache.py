@@ -23,6 +23,7 @@ Functions outside the package are left to numba's own locators.
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import os
 import pathlib
@@ -112,6 +113,7 @@ def compile_lock(on_wait: Callable[[str], None] | None = None):
 # tells without it. A mark that is wrong after all (numba's files removed by hand) costs a
 # compile in the actor that loads them, under the same lock, not a wrong result.
 
+@functools.cache  # fixed for a process's life; a sweep's driver asks for it at each check
 def machine_stamp() -> str:
     """What numba's cache entries depend on besides the source (the folder's name holds its
     hash, and numba stamps each file by its content): numba's, llvmlite's and Python's
@@ -166,6 +168,8 @@ def mark(module_names: Iterable[str], step_api: bool) -> None:
         stamp = machine_stamp()
         for name in module_names:
             path = _mark(name, step_api)
+            if _read(path) == stamp:
+                continue  # marked already (each actor loads the kernels a driver marked)
             path.parent.mkdir(parents=True, exist_ok=True)
             fresh = path.with_name(f"{path.name}.{os.getpid()}")
             fresh.write_text(stamp)

@@ -49,11 +49,6 @@ def modules(learners: Learners = None) -> dict[str, tuple[str, dict]]:
     return found
 
 
-def kernel_modules(learners: Learners = None) -> dict[ModuleType, tuple[str, dict]]:
-    """modules, imported (and numba with them)."""
-    return {importlib.import_module(name): chosen for name, chosen in modules(learners).items()}
-
-
 def warm_up(learners: Learners = None, *, step_api: bool = True,
             progress: Callable[[str], None] | None = None, load: bool = True) -> float:
     """Compile or load the kernels of `learners` (names, or (name, options) pairs; every
