@@ -1,10 +1,10 @@
 """The lean private local Ray (jobs.run.local_ray): its wait for the raylet's registration,
-faked and real, and its minimal dashboard agent, started without its modules."""
+faked and real, and its agents' stand-ins (jobs/run/lean_agent.py) in a real Ray."""
 
 from __future__ import annotations
 
 import itertools
-import time
+import os
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -66,17 +66,33 @@ def test_the_wait_leaves_it_to_ray_when_its_private_api_moved_or_time_runs_out()
     assert gcs.asks >= 2, "the wait must ask the GCS again until its bound"
 
 
-def _agent_command(raylet_pid: int) -> str:
-    """The command the raylet ``raylet_pid`` starts its dashboard agent with (the agent's
-    own command line is its process title)."""
+def _agent_commands(raylet_pid: int) -> dict[str, list[str]]:
+    """The commands the raylet ``raylet_pid`` starts its two agents with, from its own."""
     argv = Path(f"/proc/{raylet_pid}/cmdline").read_bytes().decode().split("\0")
-    return next(a for a in argv if a.startswith("--dashboard_agent_command="))
+    flags = {"dashboard": "--dashboard_agent_command=",
+             "runtime_env": "--runtime_env_agent_command="}
+    return {kind: next(a for a in argv if a.startswith(flag))[len(flag):].split()
+            for kind, flag in flags.items()}
 
 
-def test_the_lean_head_is_registered_before_rays_own_wait_and_its_agent_is_minimal(
+def _start_lean(runtime_envs: bool = False, **init) -> bool:
+    if ray.is_initialized():
+        ray.shutdown()
+    with local_ray.lean_head(dashboard=False, runtime_envs=runtime_envs) as lean:
+        ray.init(address="local", num_cpus=1, include_dashboard=False, logging_level="WARNING",
+                 _system_config=local_ray.system_config(False), **init)
+    return lean
+
+
+def _raylet():
+    return ray._private.worker._global_node.all_processes["raylet"][0].process
+
+
+def test_the_lean_head_is_registered_before_rays_own_wait_and_its_agents_are_stand_ins(
         monkeypatch):
     """Ray's own wait for the raylet polls once a second: when it first asks, the lean head
-    has already seen the node alive, so it never sleeps."""
+    has already seen the node alive, so it never sleeps. Its agents are the stand-ins, and
+    they wrote the ports Ray reads where Ray reads them."""
     services = ray._private.services
     plain_get_node, seen = services.get_node, []
 
@@ -87,28 +103,58 @@ def test_the_lean_head_is_registered_before_rays_own_wait_and_its_agent_is_minim
         return plain_get_node(gcs_address, node_id)
 
     monkeypatch.setattr(services, "get_node", get_node)
-    if ray.is_initialized():
-        ray.shutdown()
-    with local_ray.lean_head(dashboard=False) as lean:
-        ray.init(address="local", num_cpus=1, include_dashboard=False, logging_level="WARNING",
-                 _system_config=local_ray.system_config(False))
+    lean = _start_lean()
     try:
         assert lean, "the lean head was not used"
         assert seen and seen[0], f"Ray's own wait asked before the raylet registered: {seen}"
-        raylet = ray._private.worker._global_node.all_processes["raylet"][0].process
-        command = _agent_command(raylet.pid)
-        assert "--minimal" in command.split(), \
-            f"the lean head's dashboard agent must be minimal: {command}"
-        assert command.split()[1:3] == ["-u", local_ray.LEAN_AGENT], \
-            f"the lean head's dashboard agent must start through its launcher: {command}"
-        log = Path(ray._private.worker._global_node.get_logs_dir_path()) / "dashboard_agent.log"
-        deadline = time.monotonic() + 30
-        while "Loaded 0 modules." not in _text(log) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert "Loaded 0 modules." in _text(log), f"the agent loaded modules: {_text(log)}"
-        time.sleep(1)  # the plain agent's event module logs an error every few seconds
-        errors = [line for line in _text(log).splitlines() if "ERROR" in line]
-        assert not errors, f"the lean head's dashboard agent logged errors: {errors}"
+        commands = _agent_commands(_raylet().pid)
+        for kind, command in commands.items():
+            assert command[1:4] == ["-u", local_ray.LEAN_AGENT, kind], \
+                f"the lean head's {kind} agent must be the stand-in: {command}"
+        node = ray._private.worker._global_node
+        raylet = ray._raylet
+        ports = {name: Path(node.get_session_dir_path(),
+                            raylet.get_port_filename(node.node_id, name)).read_text()
+                 for name in (raylet.METRICS_AGENT_PORT_NAME, raylet.METRICS_EXPORT_PORT_NAME,
+                              raylet.DASHBOARD_AGENT_LISTEN_PORT_NAME,
+                              raylet.RUNTIME_ENV_AGENT_PORT_NAME)}
+        assert int(ports.pop(raylet.RUNTIME_ENV_AGENT_PORT_NAME)) > 0, \
+            "the runtime env stand-in must write the port it listens on"
+        assert set(ports.values()) == {"-1"}, f"the dashboard stand-in's ports: {ports}"
+
+        @ray.remote(num_cpus=1)
+        class Echo:
+            def pid(self):
+                return os.getpid()
+
+        first = Echo.remote()
+        assert ray.get(first.pid.remote(), timeout=60) > 0, "an actor must run on a lean head"
+        ray.kill(first)
+        assert ray.get(Echo.remote().pid.remote(), timeout=60) > 0, \
+            "a replacement actor must start on a lean head"
+        log = Path(node.get_logs_dir_path()) / "runtime_env_agent.log"
+        assert not log.exists(), f"the raylet asked the stand-in for a runtime env: {_text(log)}"
+    finally:
+        ray.shutdown()
+
+
+def test_runtime_envs_keep_rays_own_runtime_env_agent():
+    """cluster.ship_code=true gives the actors a runtime environment: Ray's own agent must
+    build it (the dashboard agent is still the stand-in)."""
+    lean = _start_lean(runtime_envs=True)
+    try:
+        assert lean, "the lean head was not used"
+        commands = _agent_commands(_raylet().pid)
+        assert commands["dashboard"][2:4] == [local_ray.LEAN_AGENT, "dashboard"], commands
+        assert local_ray.LEAN_AGENT not in commands["runtime_env"], \
+            f"runtime envs need Ray's own runtime env agent: {commands['runtime_env']}"
+
+        @ray.remote(num_cpus=1, runtime_env={"env_vars": {"QLAMBDA_PROBE": "shipped"}})
+        def probe():
+            return os.environ.get("QLAMBDA_PROBE")
+
+        assert ray.get(probe.remote(), timeout=120) == "shipped", \
+            "a runtime env must reach the worker"
     finally:
         ray.shutdown()
 

@@ -135,14 +135,16 @@ def test_a_repeated_finish_is_harmless_and_a_changed_param_is_refused(trackers):
 
 
 def test_the_writers_transactions_have_mlflows_sqlite_settings(trackers):
-    """The writer's own transactions set MLflow's per-session pragmas once per connection:
-    every transaction, first or later, runs with them."""
+    """The writer's own connection has MLflow's per-session pragmas and the engine's
+    synchronous=NORMAL (the store is in WAL mode): every transaction, first or later, runs
+    with them."""
     _, fast, _ = trackers
     for _ in range(2):
         with fast.sql._transaction() as connection:
-            got = [connection.exec_driver_sql(f"PRAGMA {name}").scalar()
-                   for name in ("foreign_keys", "busy_timeout")]
-            assert got == [1, 20000], f"foreign_keys, busy_timeout: {got}"
+            got = [connection.execute(f"PRAGMA {name}").fetchone()[0]
+                   for name in ("foreign_keys", "busy_timeout", "journal_mode", "synchronous")]
+            assert got == [1, 20000, "wal", 1], \
+                f"foreign_keys, busy_timeout, journal_mode, synchronous: {got}"
 
 
 def test_a_metric_series_is_checked_as_mlflow_checks_a_metric(trackers):

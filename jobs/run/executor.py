@@ -121,7 +121,8 @@ class RayCluster:
         opts = self.opts
         for attempt in range(1 + RESTARTS):
             try:
-                with local_ray.lean_head(opts.dashboard or attempt > 0) as lean:
+                with local_ray.lean_head(opts.dashboard or attempt > 0,
+                                         runtime_envs=opts.ship_code) as lean:
                     ray.init(address="local", num_cpus=opts.num_cpus or os.cpu_count() or 1,
                              include_dashboard=opts.dashboard, logging_level=logging.WARNING,
                              log_to_driver=not lean,

@@ -15,12 +15,15 @@ its two agents are up, about 1.2 s after it starts here, so ``ray.init`` slept u
 next second (``get_node`` took 2.0 s of a 2.7 s ``ray.init``). The lean head asks every
 20 ms first, and a raylet that exits meanwhile fails the start at once.
 
-Its dashboard agent starts minimal (no gRPC or HTTP server: they serve the dashboard's API
-server). Ray passes ``--minimal`` where the dashboard's packages are missing, and finding out
-imported them into the sweep's process (0.4 s of ``ray.init``, before the raylet starts).
-The agent also runs without its modules (jobs/run/lean_agent.py: node reports, job
-submission, logs, events for a dashboard there is none of): 1 CPU-s less at the start, when
-both cores are busy, and about 0.6 CPU-s less over Table 1's sweep.
+The raylet's two agents are stand-ins that import nothing of Ray (jobs/run/lean_agent.py):
+the dashboard agent serves a dashboard there is none of, and the runtime env agent builds
+runtime environments that the sweep's actors do not ask for (with ``cluster.ship_code=true``
+they do, and Ray's own runtime env agent starts). The raylet registers once both have
+written their ports, so Ray's own agents, which import Ray first (1.0 and 0.5-0.7 CPU-s),
+held up its start: measured here, ``ray.init`` 0.8-0.9 s instead of 1.4-1.75, and 0.9 CPU-s
+less until two actors are ready. Ray's test for the dashboard's packages is also told that
+they are missing (``get_dashboard_dependency_error``): finding out imported them into the
+sweep's process (0.4 s of ``ray.init``, before the raylet starts).
 
 ``ray.init`` has no options for these, so the head node is Ray's own ``Node`` with those
 starts left out, swapped in for the one call (Ray's private API: if it moved, the
@@ -55,9 +58,10 @@ def system_config(dashboard: bool) -> dict[str, Any]:
     return config
 
 
-def lean_node_class() -> type | None:
+def lean_node_class(runtime_envs: bool = False) -> type | None:
     """Ray's head ``Node`` without the autoscaler's monitor, the log monitor and the API
-    server; None if Ray's private API is not what this was written against."""
+    server, its raylet's agents stand-ins (Ray's runtime env agent if ``runtime_envs``);
+    None if Ray's private API is not what this was written against."""
     node_module = getattr(getattr(ray, "_private", None), "node", None)
     node = getattr(node_module, "Node", None)
     if not isinstance(node, type) or not callable(getattr(node, "start_api_server", None)):
@@ -75,7 +79,7 @@ def lean_node_class() -> type | None:
             """No dashboard: nothing to serve (Ray's usage statistics are not sent)."""
 
         def start_raylet(self, *args: Any, **kwargs: Any) -> None:
-            with _minimal_agent():
+            with _lean_agents(runtime_envs):
                 super().start_raylet(*args, **kwargs)
 
         def start_ray_processes(self) -> None:
@@ -87,10 +91,10 @@ def lean_node_class() -> type | None:
 
 
 @contextlib.contextmanager
-def _minimal_agent() -> Iterator[None]:
-    """While this lasts, Ray starts the raylet's dashboard agent with ``--minimal`` (Ray's
-    test for the dashboard's packages, ``get_dashboard_dependency_error``, says they are
-    missing, without importing them) and through LEAN_AGENT (no modules)."""
+def _lean_agents(runtime_envs: bool = False) -> Iterator[None]:
+    """While this lasts, Ray's test for the dashboard's packages
+    (``get_dashboard_dependency_error``) says they are missing, without importing them, and
+    the raylet's agents are LEAN_AGENT's stand-ins."""
     utils = ray._private.utils
     plain = getattr(utils, "get_dashboard_dependency_error", None)
     if plain is None:  # Ray's private API moved: its own choice
@@ -98,30 +102,48 @@ def _minimal_agent() -> Iterator[None]:
         return
     utils.get_dashboard_dependency_error = lambda: ImportError("a lean head: no dashboard")
     try:
-        with _agent_launched_lean():
+        with _agent_launched_lean(runtime_envs):
             yield
     finally:
         utils.get_dashboard_dependency_error = plain
 
 
+def _stand_ins(runtime_envs: bool) -> dict[str, list[str]] | None:
+    """The lean agents' arguments by Ray's process type: the kind of stand-in and the ports
+    it writes (jobs/run/lean_agent.py); None if Ray's private API moved. Ray's own runtime
+    env agent stays when the actors ask for runtime environments (``runtime_envs``)."""
+    constants, raylet = getattr(ray._private.services, "ray_constants", None), ray._raylet
+    try:
+        stand_ins = {constants.PROCESS_TYPE_DASHBOARD_AGENT: ["dashboard", ",".join([
+            raylet.METRICS_AGENT_PORT_NAME, raylet.METRICS_EXPORT_PORT_NAME,
+            raylet.DASHBOARD_AGENT_LISTEN_PORT_NAME])]}
+        if not runtime_envs:
+            stand_ins[constants.PROCESS_TYPE_RUNTIME_ENV_AGENT] = [
+                "runtime_env", raylet.RUNTIME_ENV_AGENT_PORT_NAME]
+    except AttributeError:
+        return None
+    return stand_ins
+
+
 @contextlib.contextmanager
-def _agent_launched_lean() -> Iterator[None]:
-    """While this lasts, the dashboard agent's command is ``python -u LEAN_AGENT agent.py
-    ...``: Ray's command builder (``_build_python_executable_command_memory_profileable``)
-    gives the agent's interpreter, followed by LEAN_AGENT, unless it asks for more than the
-    plain interpreter (a memory profiler) or Ray's private API moved (then Ray's own)."""
+def _agent_launched_lean(runtime_envs: bool = False) -> Iterator[None]:
+    """While this lasts, the raylet's agents are the stand-ins of LEAN_AGENT: each one's
+    command is ``python -u LEAN_AGENT <kind> <ports> <Ray's agent script> ...``. Ray's command
+    builder (``_build_python_executable_command_memory_profileable``) gives the agent's
+    interpreter; an agent whose command asks for more than the plain interpreter (a memory
+    profiler) stays Ray's own, and so do both if Ray's private API moved."""
     services = ray._private.services
     build = "_build_python_executable_command_memory_profileable"
     plain = getattr(services, build, None)
-    agent = getattr(getattr(services, "ray_constants", None), "PROCESS_TYPE_DASHBOARD_AGENT", None)
-    if plain is None or agent is None:
+    stand_ins = _stand_ins(runtime_envs)
+    if plain is None or stand_ins is None:
         yield
         return
 
     def command(component: str, *args: Any, **kwargs: Any) -> list[str]:
         built = plain(component, *args, **kwargs)
-        if component == agent and built in ([sys.executable], [sys.executable, "-u"]):
-            return [*built, LEAN_AGENT]
+        if component in stand_ins and built in ([sys.executable], [sys.executable, "-u"]):
+            return [sys.executable, "-u", LEAN_AGENT, *stand_ins[component]]
         return built
 
     setattr(services, build, command)
@@ -162,10 +184,10 @@ def await_registration(node, poll_s: float = REGISTER_POLL_S,
 
 
 @contextlib.contextmanager
-def lean_head(dashboard: bool) -> Iterator[bool]:
+def lean_head(dashboard: bool, runtime_envs: bool = False) -> Iterator[bool]:
     """While this lasts, ``ray.init(address="local")`` starts a lean head (see the module);
     yields whether it does (no: the dashboard is wanted, or Ray's private API moved)."""
-    lean = None if dashboard else lean_node_class()
+    lean = None if dashboard else lean_node_class(runtime_envs)
     if lean is None:
         yield False
         return

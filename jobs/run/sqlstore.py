@@ -5,10 +5,13 @@ the experiment and the new run's inputs, ``log_batch`` opens one session each fo
 metrics and tags, ``set_terminated`` loads the whole run back. For a sweep of short runs that
 was most of the orchestration overhead (issue 6). ``SqlWriter`` writes the same rows (a run
 and its tags; then its params, metric history, latest metrics, tags and end status) in one
-transaction per call, through MLflow's own engine and table definitions, with MLflow's
-SQLite pragmas and busy timeout (set once per connection, where MLflow's session maker
-sets them again for every session), its error codes (so ``Tracker._retry`` treats failures
-alike), its validation and its stand-ins for NaN and infinities. A run's metrics come as
+transaction per call, with the standard library's sqlite3 on a connection of its own, in
+MLflow's tables (their names from MLflow's models), with MLflow's SQLite pragmas and busy
+timeout (set once per connection, where MLflow's session maker sets them again for every
+session), its error codes (so ``Tracker._retry`` treats failures alike), its validation and
+its stand-ins for NaN and infinities. Through SQLAlchemy's sessions, statements and rows the
+two writes of a run took 7.7-9.3 ms of CPU, with sqlite3 4.6-5.9 (Table 1's 306 points,
+interleaved): most of what is left is SQLite's own work. A run's metrics come as
 series (a key, its values and steps: a curve is one), checked as MLflow checks a metric
 once per series, and its history goes in as one prepared statement: Table 1's runs log
 about 300 points each, and an entity, a check and a parameter set a point were most of a
@@ -27,13 +30,12 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import sqlite3
 import uuid
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
-import sqlalchemy
-import sqlalchemy.orm
 from mlflow.entities import Metric, Param, Run, RunData, RunInfo, RunTag
 from mlflow.exceptions import MlflowException
 from mlflow.protos.databricks_pb2 import (
@@ -53,7 +55,6 @@ from mlflow.utils.validation import (
     _validate_param_keys_unique,
 )
 from sqlalchemy import select
-from sqlalchemy.dialects.sqlite import insert
 
 from jobs import vocab
 
@@ -62,6 +63,7 @@ SQLITE = "sqlite"
 # each lasts as long as its connection
 SQLITE_PRAGMAS = ("PRAGMA foreign_keys = ON;", "PRAGMA busy_timeout = 20000;",
                   "PRAGMA case_sensitive_like = true;")
+BUSY_TIMEOUT_S = 20.0  # the same as MLflow's busy_timeout pragma
 HISTORY_COLUMNS = ("key", "value", "timestamp", "run_uuid", "step", "is_nan")
 FLOAT_MAX = float(np.finfo(np.float64).max)  # MLflow's stand-in for an infinity
 
@@ -80,51 +82,99 @@ def sql_store(client) -> Any | None:
 def dispose_engines(path=None) -> None:
     """Close every connection MLflow's SQL stores in this process hold on the SQLite file
     ``path``, or on any database (None). MLflow keeps one engine per database URI for the
-    process's life; closing a file's last connection folds its WAL into it."""
+    process's life; closing a file's last connection folds its WAL into it. The writers'
+    own connections on it (SqlWriter) are closed too."""
+    def on_path(database) -> bool:
+        return path is None or bool(database) and os.path.abspath(database) == os.path.abspath(path)
+
+    for connection, database in list(_CONNECTIONS.items()):
+        if on_path(database):
+            _close(connection)
     for engine in list(getattr(SqlAlchemyStore, "_engine_map", {}).values()):
-        database = getattr(getattr(engine, "url", None), "database", None)
-        if path is None or (database and os.path.abspath(database) == os.path.abspath(path)):
+        if on_path(getattr(getattr(engine, "url", None), "database", None)):
             engine.dispose()
 
 
+# every SqlWriter connection of this process that is open, by the file it is on: kept here
+# (not only by its writer) so that the command's exit closes it even when its writer is
+# garbage that the exit no longer collects (jobs.cli.exit_fast)
+_CONNECTIONS: dict[sqlite3.Connection, str] = {}
+
+
+def _close(connection: sqlite3.Connection) -> None:
+    _CONNECTIONS.pop(connection, None)
+    connection.close()
+
+
+def normal_sync(connection: sqlite3.Connection) -> None:
+    """synchronous=NORMAL on ``connection`` if its file is in WAL mode (a commit without an
+    fsync: jobs.run.tracking._tune_sqlite, which sets it on MLflow's connections), unless
+    QLAMBDA_SQLITE_SYNC=full."""
+    if os.environ.get("QLAMBDA_SQLITE_SYNC", "").lower() == "full":
+        return
+    if str(connection.execute("PRAGMA journal_mode").fetchone()[0]).lower() == "wal":
+        connection.execute("PRAGMA synchronous=NORMAL")
+
+
 class SqlWriter:
+    """A local SQLite store's child runs written with the standard library's sqlite3, one
+    transaction a call, on a connection of its own (MLflow's engine stays for everything
+    else). Through SQLAlchemy's sessions, core statements and rows, a run's two writes were
+    about 8 ms of the sweep's process (its commit and the history's insert, SQLite's own
+    work, about 3)."""
+
     def __init__(self, store):
-        self.store = store
-        self.runs, self.tags = models.SqlRun.__table__, models.SqlTag.__table__
-        self.params, self.metrics = models.SqlParam.__table__, models.SqlMetric.__table__
-        self.latest = models.SqlLatestMetric.__table__
-        self.experiments = models.SqlExperiment.__table__
-        self._sessions = sqlalchemy.orm.sessionmaker(bind=store.engine)
-        names = [self.metrics.c[column].name for column in HISTORY_COLUMNS]  # KeyError: moved
-        self._insert_history = (f"INSERT OR IGNORE INTO {self.metrics.name} "
+        self.path = store.engine.url.database
+        self.artifacts_folder = store.ARTIFACTS_FOLDER_NAME
+        self.runs, self.tags = models.SqlRun.__tablename__, models.SqlTag.__tablename__
+        self.params, self.metrics = models.SqlParam.__tablename__, models.SqlMetric.__tablename__
+        self.latest = models.SqlLatestMetric.__tablename__
+        self.experiments = models.SqlExperiment.__tablename__
+        names = [models.SqlMetric.__table__.c[column].name
+                 for column in HISTORY_COLUMNS]  # KeyError: moved
+        self._insert_history = (f"INSERT OR IGNORE INTO {self.metrics} "
                                 f"({', '.join(names)}) VALUES ({', '.join('?' * len(names))})")
+        self._connection: sqlite3.Connection | None = None
+
+    def _connect(self) -> sqlite3.Connection:
+        """The writer's connection, with what MLflow's engine has on every one of its own:
+        MLflow's pragmas and, in WAL mode, synchronous=NORMAL (jobs.run.tracking)."""
+        if self._connection not in _CONNECTIONS:  # none yet, or closed by dispose_engines
+            connection = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None,
+                                         check_same_thread=False)
+            for pragma in SQLITE_PRAGMAS:
+                connection.execute(pragma)
+            normal_sync(connection)
+            self._connection = connection
+            _CONNECTIONS[connection] = self.path
+        return self._connection
+
+    def close(self) -> None:
+        if self._connection is not None:
+            _close(self._connection)
+            self._connection = None
 
     @contextlib.contextmanager
-    def _transaction(self) -> Iterator[Any]:
-        """A connection in one transaction, committed at the end or rolled back: MLflow's
-        managed session (mlflow.store.db.utils), its errors mapped to the same codes."""
-        with self._sessions() as session:
-            try:
-                connection = session.connection()
-                info = connection.connection.info  # lasts as long as the SQLite connection
-                if not info.get("mlflow_pragmas"):
-                    for pragma in SQLITE_PRAGMAS:
-                        connection.exec_driver_sql(pragma)
-                    info["mlflow_pragmas"] = True
-                yield connection
-                session.commit()
-            except MlflowException:
-                session.rollback()
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        """The connection in one transaction (BEGIN IMMEDIATE: the write lock first, so a busy
+        store waits at the start, not halfway), committed at the end or rolled back, its errors
+        mapped to the codes of MLflow's managed session (mlflow.store.db.utils)."""
+        connection = self._connect()
+        try:
+            connection.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:
+            raise MlflowException(message=str(exc), error_code=TEMPORARILY_UNAVAILABLE) from exc
+        try:
+            yield connection
+            connection.execute("COMMIT")
+        except BaseException as exc:
+            if connection.in_transaction:
+                connection.execute("ROLLBACK")
+            if isinstance(exc, MlflowException) or not isinstance(exc, Exception):
                 raise
-            except sqlalchemy.exc.OperationalError as exc:
-                session.rollback()
-                raise MlflowException(message=exc, error_code=TEMPORARILY_UNAVAILABLE) from exc
-            except sqlalchemy.exc.SQLAlchemyError as exc:
-                session.rollback()
-                raise MlflowException(message=exc, error_code=BAD_REQUEST) from exc
-            except Exception as exc:
-                session.rollback()
-                raise MlflowException(message=exc, error_code=INTERNAL_ERROR) from exc
+            code = (TEMPORARILY_UNAVAILABLE if isinstance(exc, sqlite3.OperationalError)
+                    else BAD_REQUEST if isinstance(exc, sqlite3.DatabaseError) else INTERNAL_ERROR)
+            raise MlflowException(message=str(exc), error_code=code) from exc
 
     @classmethod
     def for_client(cls, client) -> SqlWriter | None:
@@ -135,33 +185,33 @@ class SqlWriter:
     def create_run(self, experiment_id: str, tags: dict[str, str], run_name: str) -> str:
         run_id = uuid.uuid4().hex
         rows = {**tags, MLFLOW_RUN_NAME: run_name}
-        with self._transaction() as session:
-            location = self._active_experiment(session, experiment_id)
-            session.execute(self.runs.insert().values(
-                run_uuid=run_id, name=run_name, experiment_id=int(experiment_id),
-                artifact_uri=append_to_uri_path(location, run_id,
-                                                self.store.ARTIFACTS_FOLDER_NAME),
-                source_type="UNKNOWN", source_name="", entry_point_name="", source_version="",
-                user_id=tags.get(MLFLOW_USER, "unknown"), status="RUNNING",
-                start_time=vocab.now_ms(), end_time=None, deleted_time=None,
-                lifecycle_stage="active"))
-            session.execute(self.tags.insert(), [{"run_uuid": run_id, "key": k, "value": v}
-                                                 for k, v in rows.items()])
+        with self._transaction() as connection:
+            location = self._active_experiment(connection, experiment_id)
+            connection.execute(
+                f"INSERT INTO {self.runs} (run_uuid, name, experiment_id, artifact_uri, "
+                "source_type, source_name, entry_point_name, source_version, user_id, status, "
+                "start_time, end_time, deleted_time, lifecycle_stage) "
+                "VALUES (?, ?, ?, ?, 'UNKNOWN', '', '', '', ?, 'RUNNING', ?, NULL, NULL, 'active')",
+                (run_id, run_name, int(experiment_id),
+                 append_to_uri_path(location, run_id, self.artifacts_folder),
+                 tags.get(MLFLOW_USER, "unknown"), vocab.now_ms()))
+            connection.executemany(
+                f"INSERT INTO {self.tags} (key, value, run_uuid) VALUES (?, ?, ?)",
+                [(k, v, run_id) for k, v in rows.items()])
         return run_id
 
-    def _active_experiment(self, session, experiment_id: str) -> str:
+    def _active_experiment(self, connection, experiment_id: str) -> str:
         """The experiment's artifact location; MLflow's error if it is gone or deleted."""
-        exp = self.experiments
-        row = session.execute(select(exp.c.lifecycle_stage, exp.c.artifact_location).where(
-            exp.c.experiment_id == int(experiment_id))).first()
+        row = connection.execute(
+            f"SELECT lifecycle_stage, artifact_location FROM {self.experiments} "
+            "WHERE experiment_id = ?", (int(experiment_id),)).fetchone()
         if row is None:
             raise MlflowException(f"No Experiment with id={experiment_id} exists",
                                   RESOURCE_DOES_NOT_EXIST)
-        if row.lifecycle_stage != "active":
+        if row[0] != "active":
             raise MlflowException(f"The experiment {experiment_id} must be in the 'active' "
-                                  f"state. Current state is {row.lifecycle_stage}.",
-                                  INVALID_PARAMETER_VALUE)
-        return row.artifact_location
+                                  f"state. Current state is {row[0]}.", INVALID_PARAMETER_VALUE)
+        return row[1]
 
     # --- the end of a run: log_batch + set_terminated, in one transaction ------------------
     def finish_run(self, run_id: str, series: Sequence, params: Sequence, tags: Sequence,
@@ -174,23 +224,23 @@ class SqlWriter:
         # request) are for request sizes, which one transaction does not have
         _, params, tags = _validate_batch_log_data([], list(params), list(tags))
         _validate_param_keys_unique(params)
-        with self._transaction() as session:
-            self._end(session, run_id, status)
-            self._insert_params(session, run_id, params)
+        with self._transaction() as connection:
+            self._end(connection, run_id, status)
+            self._insert_params(connection, run_id, params)
             if history:  # a point logged before is kept once, as MLflow does
-                session.exec_driver_sql(self._insert_history, history)
-                self._update_latest(session, run_id, newest)
-            self._upsert_tags(session, run_id, tags)
+                connection.executemany(self._insert_history, history)
+                self._update_latest(connection, run_id, newest)
+            self._upsert_tags(connection, run_id, tags)
 
     @staticmethod
-    def _metric_rows(run_id: str, series: Sequence) -> tuple[list[tuple], list[dict]]:
+    def _metric_rows(run_id: str, series: Sequence) -> tuple[list[tuple], list[Latest]]:
         """The history rows (in HISTORY_COLUMNS' order) of every series, and each series'
         newest point by (step, timestamp, value) (``_update_latest`` keeps a key's newest). A
         series is checked as MLflow checks a metric (its key, and its first point: the others
         have that point's types), and stored as MLflow stores a value (NaN as 0 with is_nan;
         an infinity as the largest float of its sign)."""
         history: list[tuple] = []
-        newest: list[dict] = []
+        newest: list[Latest] = []
         for s in series:
             values = np.asarray(s.values, dtype=np.float64)
             steps = np.asarray(s.steps, dtype=np.int64)
@@ -207,71 +257,71 @@ class SqlWriter:
                                                 is_nan.tolist(), strict=True)]
             history += rows
             key, value, timestamp, _, step, nan = max(rows, key=lambda r: (r[4], r[2], r[1]))
-            newest.append({"run_uuid": run_id, "key": key, "value": value,
-                           "timestamp": timestamp, "step": step, "is_nan": nan})
+            newest.append(Latest(key, value, timestamp, step, nan))
         return history, newest
 
-    def _end(self, session, run_id: str, status: str) -> None:
+    def _end(self, connection, run_id: str, status: str) -> None:
         """First, so a missing or deleted run fails the transaction before anything else."""
-        runs = self.runs
-        row = session.execute(select(runs.c.lifecycle_stage).where(
-            runs.c.run_uuid == run_id)).first()
+        row = connection.execute(f"SELECT lifecycle_stage FROM {self.runs} WHERE run_uuid = ?",
+                                 (run_id,)).fetchone()
         if row is None:
             raise MlflowException(f"Run with id={run_id} not found", RESOURCE_DOES_NOT_EXIST)
-        if row.lifecycle_stage != "active":
+        if row[0] != "active":
             raise MlflowException(f"The run {run_id} must be in the 'active' state. Current "
-                                  f"state is {row.lifecycle_stage}.", INVALID_PARAMETER_VALUE)
-        session.execute(runs.update().where(runs.c.run_uuid == run_id).values(
-            status=status, end_time=vocab.now_ms()))
+                                  f"state is {row[0]}.", INVALID_PARAMETER_VALUE)
+        connection.execute(f"UPDATE {self.runs} SET status = ?, end_time = ? WHERE run_uuid = ?",
+                           (status, vocab.now_ms(), run_id))
 
-    def _insert_params(self, session, run_id: str, params: Sequence) -> None:
+    def _insert_params(self, connection, run_id: str, params: Sequence) -> None:
         """New params; one logged before with the same value is fine, another value is not
         (MLflow's rule: params never change)."""
         if not params:
             return
-        table = self.params
-        old = dict(session.execute(select(table.c.key, table.c.value).where(
-            table.c.run_uuid == run_id)).all())
+        old = dict(connection.execute(
+            f"SELECT key, value FROM {self.params} WHERE run_uuid = ?", (run_id,)).fetchall())
         changed = [p.key for p in params if p.key in old and old[p.key] != p.value]
         if changed:
             raise MlflowException(f"Changing param values is not allowed: {changed} were "
                                   f"already logged for run ID='{run_id}'.",
                                   INVALID_PARAMETER_VALUE)
-        new = [{"run_uuid": run_id, "key": p.key, "value": p.value}
-               for p in params if p.key not in old]
+        new = [(p.key, p.value, run_id) for p in params if p.key not in old]
         if new:
-            session.execute(table.insert(), new)
+            connection.executemany(
+                f"INSERT INTO {self.params} (key, value, run_uuid) VALUES (?, ?, ?)", new)
 
-    def _update_latest(self, session, run_id: str, rows: Iterable[dict]) -> None:
-        latest: dict[str, dict] = {}
+    def _update_latest(self, connection, run_id: str, rows: Iterable[Latest]) -> None:
+        latest: dict[str, Latest] = {}
         for row in rows:
-            best = latest.get(row["key"])
-            if best is None or _newer(row, best):
-                latest[row["key"]] = row
-        table = self.latest
-        old = {r.key: r for r in session.execute(select(table).where(
-            table.c.run_uuid == run_id, table.c.key.in_(list(latest)))).all()}
-        fresh = [row for key, row in latest.items() if key not in old]
+            best = latest.get(row.key)
+            if best is None or row.order > best.order:
+                latest[row.key] = row
+        marks = ", ".join("?" * len(latest))
+        old = {r[0]: Latest(*r) for r in connection.execute(
+            f"SELECT key, value, timestamp, step, is_nan FROM {self.latest} "
+            f"WHERE run_uuid = ? AND key IN ({marks})", (run_id, *latest))}
+        fresh = [(*row, run_id) for key, row in latest.items() if key not in old]
         if fresh:
-            session.execute(table.insert(), fresh)
-        for key, row in latest.items():
-            if key in old and _newer(row, old[key]._asdict()):
-                session.execute(table.update().where(
-                    table.c.run_uuid == run_id, table.c.key == key).values(
-                    value=row["value"], timestamp=row["timestamp"], step=row["step"],
-                    is_nan=row["is_nan"]))
+            connection.executemany(
+                f"INSERT INTO {self.latest} (key, value, timestamp, step, is_nan, run_uuid) "
+                "VALUES (?, ?, ?, ?, ?, ?)", fresh)
+        newer = [(row.value, row.timestamp, row.step, row.is_nan, run_id, key)
+                 for key, row in latest.items() if key in old and row.order > old[key].order]
+        if newer:
+            connection.executemany(
+                f"UPDATE {self.latest} SET value = ?, timestamp = ?, step = ?, is_nan = ? "
+                "WHERE run_uuid = ? AND key = ?", newer)
 
-    def _upsert_tags(self, session, run_id: str, tags: Sequence) -> None:
+    def _upsert_tags(self, connection, run_id: str, tags: Sequence) -> None:
         if not tags:
             return
         values = {t.key: t.value for t in tags}  # the last of a repeated key wins, as in MLflow
-        statement = insert(self.tags)
-        session.execute(statement.on_conflict_do_update(
-            index_elements=["key", "run_uuid"], set_={"value": statement.excluded.value}),
-            [{"run_uuid": run_id, "key": k, "value": v} for k, v in values.items()])
+        connection.executemany(
+            f"INSERT INTO {self.tags} (key, value, run_uuid) VALUES (?, ?, ?) "
+            "ON CONFLICT (key, run_uuid) DO UPDATE SET value = excluded.value",
+            [(k, v, run_id) for k, v in values.items()])
         if MLFLOW_RUN_NAME in values:  # the run's name lives in both places
-            session.execute(self.runs.update().where(self.runs.c.run_uuid == run_id).values(
-                name=values[MLFLOW_RUN_NAME]))
+            connection.execute(f"UPDATE {self.runs} SET name = ? WHERE run_uuid = ?",
+                               (values[MLFLOW_RUN_NAME], run_id))
 
     # --- the look for rival sweeps (Tracker.rivals), every RIVALS_POLL_S of a sweep ---------
     def other_sweeps(self, experiment_id: str, parent_run_id: str, ended_since_ms: int) -> list:
@@ -280,21 +330,50 @@ class SqlWriter:
         params or metrics), in one query and a second only for what it found. The client's
         two searches for the same build every run they find whole, this sweep's own parent
         (its whole config) among them: 18 ms a poll, 0.7 CPU-s of Table 1's sweep."""
-        runs, tags = self.runs, self.tags
-        sweep_ids = select(tags.c.run_uuid).where(tags.c.key == vocab.TAG_ROLE,
-                                                  tags.c.value == vocab.ROLE_SWEEP)
-        with self._transaction() as session:
-            infos = session.execute(select(runs).where(
-                runs.c.experiment_id == int(experiment_id), runs.c.lifecycle_stage == "active",
-                runs.c.run_uuid != parent_run_id, runs.c.run_uuid.in_(sweep_ids),
-                (runs.c.status == vocab.RUNNING) | (runs.c.end_time >= ended_since_ms),
-            )).all()
-            found = {r.run_uuid: [] for r in infos}
+        with self._transaction() as connection:
+            connection.row_factory = sqlite3.Row
+            try:
+                infos = connection.execute(
+                    f"SELECT * FROM {self.runs} WHERE experiment_id = ? AND "
+                    "lifecycle_stage = 'active' AND run_uuid != ? AND run_uuid IN "
+                    f"(SELECT run_uuid FROM {self.tags} WHERE key = ? AND value = ?) AND "
+                    "(status = ? OR end_time >= ?)",
+                    (int(experiment_id), parent_run_id, vocab.TAG_ROLE, vocab.ROLE_SWEEP,
+                     vocab.RUNNING, ended_since_ms)).fetchall()
+            finally:
+                connection.row_factory = None
+            found: dict[str, list] = {r["run_uuid"]: [] for r in infos}
             if found:
-                for r in session.execute(select(tags).where(tags.c.run_uuid.in_(list(found)))):
-                    found[r.run_uuid].append(RunTag(r.key, r.value))
-        return [Run(_run_info(r, found[r.run_uuid]), RunData(tags=found[r.run_uuid]))
+                for run_uuid, key, value in connection.execute(
+                        f"SELECT run_uuid, key, value FROM {self.tags} WHERE run_uuid IN "
+                        f"({', '.join('?' * len(found))})", list(found)):
+                    found[run_uuid].append(RunTag(key, value))
+        return [Run(_run_info(_Row(r), found[r["run_uuid"]]), RunData(tags=found[r["run_uuid"]]))
                 for r in infos]
+
+
+class Latest(NamedTuple):
+    """A key's newest point, in the latest-metrics table's column order after its key."""
+    key: str
+    value: float
+    timestamp: int
+    step: int
+    is_nan: bool
+
+    @property
+    def order(self) -> tuple:
+        """MLflow's order of metric points: by step, then timestamp, then value."""
+        return (self.step, self.timestamp, self.value)
+
+
+class _Row:
+    """A sqlite3.Row read by attribute, as _run_info reads SQLAlchemy's rows."""
+
+    def __init__(self, row: sqlite3.Row):
+        self._row = row
+
+    def __getattr__(self, name: str) -> Any:
+        return self._row[name]
 
 
 def child_runs(store, experiment_id: str, parent_run_id: str, chunk: int = 500) -> list:
@@ -365,9 +444,3 @@ def curves(store, run_ids: Sequence[str], key: str, chunk: int = 500) -> dict[st
                 out.setdefault(run_id, []).append(
                     Point(math.nan if is_nan else value, timestamp, step))
     return out
-
-
-def _newer(a: dict, b: dict) -> bool:
-    """MLflow's order of metric points: by step, then timestamp, then value."""
-    return (a["step"], a["timestamp"], a["value"]) > (b["step"], b["timestamp"], b["value"])
-

@@ -72,16 +72,12 @@ def _tune_sqlite() -> None:
     from sqlalchemy import event
     from sqlalchemy.engine import Engine
 
+    from jobs.run.sqlstore import normal_sync
+
     @event.listens_for(Engine, "connect")
     def _normal_sync(dbapi_conn, _record):  # every SQLite connection of this process
-        if not type(dbapi_conn).__module__.startswith("sqlite3"):
-            return
-        cursor = dbapi_conn.cursor()
-        try:
-            if str(cursor.execute("PRAGMA journal_mode").fetchone()[0]).lower() == "wal":
-                cursor.execute("PRAGMA synchronous=NORMAL")
-        finally:
-            cursor.close()
+        if type(dbapi_conn).__module__.startswith("sqlite3"):
+            normal_sync(dbapi_conn)
 
     _SQLITE_TUNED = True
 

@@ -1,0 +1,78 @@
+"""The lean head's agent stand-ins (jobs/run/lean_agent.py) without Ray: the ports they
+write, the runtime env stand-in's answer, and their exit with their parent."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from jobs.run import lean_agent
+
+NODE_ID = "cd" * 28
+
+
+def _command(kind: str, ports: str, tmp_path: Path) -> list[str]:
+    return [sys.executable, "-u", lean_agent.__file__, kind, ports, "/ray/agent.py",
+            f"--node-id={NODE_ID}", f"--session-dir={tmp_path}", f"--log-dir={tmp_path}",
+            "--node-ip-address=127.0.0.1", "--runtime-env-agent-port=0", "--gcs-address=x:1"]
+
+
+def _await(path: Path, timeout_s: float = 20.0) -> str:
+    deadline = time.monotonic() + timeout_s
+    while not path.exists():
+        assert time.monotonic() < deadline, f"{path.name} was never written"
+        time.sleep(0.02)
+    return path.read_text()
+
+
+def test_the_dashboard_stand_in_writes_minus_one_for_each_port_and_waits(tmp_path):
+    agent = subprocess.Popen(_command("dashboard", "metrics_agent_port,listen_port", tmp_path))
+    try:
+        assert _await(tmp_path / f"metrics_agent_port_{NODE_ID}") == "-1"
+        assert _await(tmp_path / f"listen_port_{NODE_ID}") == "-1"
+        time.sleep(lean_agent.PARENT_POLL_S * 2)
+        assert agent.poll() is None, "the stand-in must stay up while its raylet lives"
+    finally:
+        agent.terminate()
+    assert agent.wait(10) == -15, "SIGTERM must end the stand-in, as it ends Ray's agents"
+
+
+def test_the_runtime_env_stand_in_refuses_a_request_with_501_and_logs_it(tmp_path):
+    agent = subprocess.Popen(_command("runtime_env", "runtime_env_agent_port", tmp_path))
+    try:
+        port = int(_await(tmp_path / f"runtime_env_agent_port_{NODE_ID}"))
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as connection:
+            connection.sendall(b"POST /get_or_create_runtime_env HTTP/1.1\r\nHost: x\r\n"
+                               b"Content-Length: 0\r\n\r\n")
+            reply = connection.recv(4096)
+        assert reply.startswith(b"HTTP/1.1 501 "), f"the stand-in answered {reply!r}"
+        log = (tmp_path / "runtime_env_agent.log").read_text()
+        assert "POST /get_or_create_runtime_env" in log and "no runtime environments" in log, log
+    finally:
+        agent.terminate()
+        agent.wait(10)
+
+
+def test_a_stand_in_exits_with_its_parent(tmp_path):
+    """The raylet is each agent's parent; when it dies, the agent must not linger."""
+    pid_file = tmp_path / "pid"
+    script = ("import os, subprocess, sys; "
+              f"p = subprocess.Popen({_command('dashboard', 'p', tmp_path)!r}, "
+              "env={**os.environ, 'RAY_RAYLET_PID': str(os.getpid())}); "
+              f"open({str(pid_file)!r}, 'w').write(str(p.pid))")
+    subprocess.run([sys.executable, "-c", script], check=True, timeout=30)  # the parent exits
+    pid = int(_await(pid_file))
+    deadline = time.monotonic() + 10
+    while Path(f"/proc/{pid}").exists() and _state(pid) != "Z":
+        assert time.monotonic() < deadline, "the stand-in outlived its parent by 10 s"
+        time.sleep(0.05)
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, IndexError):
+        return "Z"
