@@ -57,18 +57,46 @@ def test_the_runtime_env_stand_in_refuses_a_request_with_501_and_logs_it(tmp_pat
 
 
 def test_a_stand_in_exits_with_its_parent(tmp_path):
-    """The raylet is each agent's parent; when it dies, the agent must not linger."""
-    pid_file = tmp_path / "pid"
-    script = ("import os, subprocess, sys; "
-              f"p = subprocess.Popen({_command('dashboard', 'p', tmp_path)!r}, "
+    """The raylet is each agent's parent; when it dies, the agent must not linger. The
+    parent here waits until the stand-in is up (its port written), checks it is alive, then
+    exits."""
+    port_file = tmp_path / f"p_{NODE_ID}"
+    script = ("import os, subprocess, sys, time; "
+              f"child = subprocess.Popen({_command('dashboard', 'p', tmp_path)!r}, "
               "env={**os.environ, 'RAY_RAYLET_PID': str(os.getpid())}); "
-              f"open({str(pid_file)!r}, 'w').write(str(p.pid))")
-    subprocess.run([sys.executable, "-c", script], check=True, timeout=30)  # the parent exits
-    pid = int(_await(pid_file))
+              f"deadline = time.monotonic() + 20\n"
+              f"while not os.path.exists({str(port_file)!r}) and time.monotonic() < deadline: "
+              "time.sleep(0.02)\n"
+              "time.sleep(0.5)\n"
+              "print(child.pid, child.poll() is None)")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          check=True, timeout=60)
+    pid, alive = done.stdout.split()
+    assert alive == "True", "the stand-in must be up while its parent lives"
     deadline = time.monotonic() + 10
-    while Path(f"/proc/{pid}").exists() and _state(pid) != "Z":
+    while Path(f"/proc/{pid}").exists() and _state(int(pid)) != "Z":
         assert time.monotonic() < deadline, "the stand-in outlived its parent by 10 s"
         time.sleep(0.05)
+
+
+def test_a_client_that_resets_or_sends_garbage_does_not_end_the_runtime_env_stand_in(tmp_path):
+    """The raylet shuts down when an agent exits: nothing a client does may end it."""
+    agent = subprocess.Popen(_command("runtime_env", "runtime_env_agent_port", tmp_path))
+    try:
+        port = int(_await(tmp_path / f"runtime_env_agent_port_{NODE_ID}"))
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as connection:
+            connection.sendall(b"POST / HTTP/1.1\r\nContent-Length: nonsense\r\n\r\n")
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as connection:
+            connection.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\x01\0\0\0\0\0\0\0")
+        time.sleep(lean_agent.PARENT_POLL_S * 2)
+        assert agent.poll() is None, "a client's reset or garbage ended the stand-in"
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as connection:
+            connection.sendall(b"POST /x HTTP/1.1\r\nContent-Length: 3\r\n\r\nabc")
+            assert connection.recv(4096).startswith(b"HTTP/1.1 501 "), \
+                "the stand-in must still answer after a bad client"
+    finally:
+        agent.terminate()
+        agent.wait(10)
 
 
 def _state(pid: int) -> str:

@@ -161,3 +161,30 @@ def test_runtime_envs_keep_rays_own_runtime_env_agent():
 
 def _text(path: Path) -> str:
     return path.read_text(errors="replace") if path.exists() else ""
+
+
+def test_a_runtime_env_ray_gives_the_job_itself_keeps_rays_own_runtime_env_agent(monkeypatch):
+    """A runtime env hook, a job submission's config or a driver under ``uv run`` give the
+    job a runtime env the stand-in cannot build: Ray's own runtime env agent must start."""
+    from ray._private.runtime_env import uv_runtime_env_hook
+
+    for name in local_ray.RUNTIME_ENV_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(uv_runtime_env_hook, "_get_uv_run_cmdline", lambda: None)
+    assert local_ray.job_runtime_env() is False
+    asked = []
+    monkeypatch.setattr(local_ray, "lean_node_class",
+                        lambda runtime_envs=False: asked.append(runtime_envs))
+    for name in local_ray.RUNTIME_ENV_VARIABLES:
+        with monkeypatch.context() as env:
+            env.setenv(name, "set")
+            assert local_ray.job_runtime_env(), f"{name} gives the job a runtime env"
+            with local_ray.lean_head(dashboard=False):
+                pass
+    monkeypatch.setattr(uv_runtime_env_hook, "_get_uv_run_cmdline", lambda: ["uv", "run", "x"])
+    assert local_ray.job_runtime_env(), "uv run gives the job a runtime env"
+    with local_ray.lean_head(dashboard=False):
+        pass
+    assert asked == [True] * (len(local_ray.RUNTIME_ENV_VARIABLES) + 1), asked
+    kinds = local_ray._stand_ins(runtime_envs=True)
+    assert ray._private.ray_constants.PROCESS_TYPE_RUNTIME_ENV_AGENT not in kinds, kinds

@@ -130,8 +130,28 @@ def test_a_repeated_finish_is_harmless_and_a_changed_param_is_refused(trackers):
     from mlflow.exceptions import MlflowException
 
     with pytest.raises(MlflowException, match="Changing param values"):
-        fast.sql.finish_run(run_id, [], [Param("seed", "999")], [], "FINISHED")
-    assert rows(db_path(fast), run_id) == before, "a refused write leaves nothing behind"
+        fast.sql.finish_run(run_id, [], [Param("seed", "999")], [], "FAILED")
+    assert rows(db_path(fast), run_id) == before, \
+        "a refused write leaves nothing behind (its status update rolled back too)"
+
+
+def test_the_writers_connection_closes_with_the_stores_engines_and_reopens_on_use(trackers):
+    """dispose_engines (the command's exit) closes the writer's own connection, so the WAL is
+    folded in; a write after it opens another. A connection left in a transaction (an
+    interrupt between two statements) is rolled back by the next write, not retried for
+    ever."""
+    _, fast, specs = trackers
+    parent = fast.start_parent(name="p", tags={}, params={}, artifacts={})
+    run_id = fast.start_child(specs[0], parent, {})
+    connection = fast.sql._connection
+    sqlstore.dispose_engines(db_path(fast))
+    with pytest.raises(sqlite3.ProgrammingError):
+        connection.execute("select 1")
+    fast.finish_child(run_id, specs[0], payload(), attempts=1)
+    assert fast.client.get_run(run_id).info.status == "FINISHED"
+    fast.sql._connection.execute("BEGIN IMMEDIATE")  # as if interrupted mid-transaction
+    other = fast.start_child(specs[1], parent, {})
+    assert fast.client.get_run(other).info.status == "RUNNING"
 
 
 def test_the_writers_transactions_have_mlflows_sqlite_settings(trackers):

@@ -34,6 +34,7 @@ when a lean start failed; a cluster is never touched.
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import time
 from collections.abc import Iterator
@@ -42,7 +43,7 @@ from typing import Any
 
 import ray
 
-LEAN_AGENT = str(Path(__file__).with_name("lean_agent.py"))  # the agent's launcher
+LEAN_AGENT = str(Path(__file__).with_name("lean_agent.py"))  # the agents' stand-ins
 
 
 def system_config(dashboard: bool) -> dict[str, Any]:
@@ -153,6 +154,27 @@ def _agent_launched_lean(runtime_envs: bool = False) -> Iterator[None]:
         setattr(services, build, plain)
 
 
+# what gives a driver's job a runtime env without the sweep asking for one (Ray's
+# RAY_RUNTIME_ENV_HOOK, and the job config a job submission passes)
+RUNTIME_ENV_VARIABLES = ("RAY_RUNTIME_ENV_HOOK", "RAY_JOB_CONFIG_JSON_ENV_VAR")
+
+
+def job_runtime_env() -> bool:
+    """Whether Ray gives this driver's job a runtime env of its own: a runtime env hook or a
+    job submission's config (RUNTIME_ENV_VARIABLES), or a driver run by ``uv run`` (Ray then
+    ships the uv environment to the workers). True if Ray's private API moved: Ray's own
+    runtime env agent is never wrong."""
+    if any(os.environ.get(name) for name in RUNTIME_ENV_VARIABLES):
+        return True
+    try:
+        if not ray._private.ray_constants.RAY_ENABLE_UV_RUN_RUNTIME_ENV:
+            return False
+        from ray._private.runtime_env.uv_runtime_env_hook import _get_uv_run_cmdline
+
+        return bool(_get_uv_run_cmdline())
+    except Exception:  # noqa: BLE001 - private API
+        return True
+
 REGISTER_POLL_S = 0.02  # how often the GCS is asked whether the new raylet has registered
 REGISTER_WAIT_S = 30.0  # Ray's own bound (raylet_start_wait_time_s) on that wait
 
@@ -186,8 +208,10 @@ def await_registration(node, poll_s: float = REGISTER_POLL_S,
 @contextlib.contextmanager
 def lean_head(dashboard: bool, runtime_envs: bool = False) -> Iterator[bool]:
     """While this lasts, ``ray.init(address="local")`` starts a lean head (see the module);
-    yields whether it does (no: the dashboard is wanted, or Ray's private API moved)."""
-    lean = None if dashboard else lean_node_class(runtime_envs)
+    yields whether it does (no: the dashboard is wanted, or Ray's private API moved). With
+    ``runtime_envs`` (the actors ask for one), or a runtime env that Ray gives the job itself
+    (job_runtime_env), its runtime env agent is Ray's own."""
+    lean = None if dashboard else lean_node_class(runtime_envs or job_runtime_env())
     if lean is None:
         yield False
         return

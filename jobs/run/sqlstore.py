@@ -155,26 +155,33 @@ class SqlWriter:
             self._connection = None
 
     @contextlib.contextmanager
-    def _transaction(self) -> Iterator[sqlite3.Connection]:
-        """The connection in one transaction (BEGIN IMMEDIATE: the write lock first, so a busy
-        store waits at the start, not halfway), committed at the end or rolled back, its errors
-        mapped to the codes of MLflow's managed session (mlflow.store.db.utils)."""
+    def _transaction(self, write: bool = True) -> Iterator[sqlite3.Connection]:
+        """The connection in one transaction, committed at the end or rolled back, its errors
+        mapped to the codes of MLflow's managed session (mlflow.store.db.utils). A write takes
+        the write lock first (BEGIN IMMEDIATE: a busy store waits at the start, not halfway);
+        a read takes none. A connection whose rollback failed is closed (the next call opens
+        another), so that it never stays in a transaction holding the lock."""
         connection = self._connect()
         try:
-            connection.execute("BEGIN IMMEDIATE")
-        except sqlite3.OperationalError as exc:
-            raise MlflowException(message=str(exc), error_code=TEMPORARILY_UNAVAILABLE) from exc
-        try:
+            if connection.in_transaction:  # left open by an interrupt between two statements
+                connection.execute("ROLLBACK")
+            connection.execute("BEGIN IMMEDIATE" if write else "BEGIN")
             yield connection
             connection.execute("COMMIT")
         except BaseException as exc:
-            if connection.in_transaction:
-                connection.execute("ROLLBACK")
+            self._roll_back(connection)
             if isinstance(exc, MlflowException) or not isinstance(exc, Exception):
                 raise
             code = (TEMPORARILY_UNAVAILABLE if isinstance(exc, sqlite3.OperationalError)
-                    else BAD_REQUEST if isinstance(exc, sqlite3.DatabaseError) else INTERNAL_ERROR)
+                    else BAD_REQUEST if isinstance(exc, sqlite3.Error) else INTERNAL_ERROR)
             raise MlflowException(message=str(exc), error_code=code) from exc
+
+    def _roll_back(self, connection: sqlite3.Connection) -> None:
+        try:
+            if connection.in_transaction:
+                connection.execute("ROLLBACK")
+        except sqlite3.Error:
+            self.close()
 
     @classmethod
     def for_client(cls, client) -> SqlWriter | None:
@@ -330,7 +337,7 @@ class SqlWriter:
         params or metrics), in one query and a second only for what it found. The client's
         two searches for the same build every run they find whole, this sweep's own parent
         (its whole config) among them: 18 ms a poll, 0.7 CPU-s of Table 1's sweep."""
-        with self._transaction() as connection:
+        with self._transaction(write=False) as connection:
             connection.row_factory = sqlite3.Row
             try:
                 infos = connection.execute(
