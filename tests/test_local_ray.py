@@ -188,3 +188,29 @@ def test_a_runtime_env_ray_gives_the_job_itself_keeps_rays_own_runtime_env_agent
     assert asked == [True] * (len(local_ray.RUNTIME_ENV_VARIABLES) + 1), asked
     kinds = local_ray._stand_ins(runtime_envs=True)
     assert ray._private.ray_constants.PROCESS_TYPE_RUNTIME_ENV_AGENT not in kinds, kinds
+
+
+def test_shipped_code_reaches_the_workers_from_the_job_runtime_env(tmp_path):
+    """cluster.ship_code=true: qlambda and jobs are the job's py_modules (Ray takes local
+    folders at the job level only): a worker's sys.path holds what Ray unpacked of each, which
+    is what a node without qlambda installed imports."""
+    from conftest import SMOKE
+
+    from jobs.run.config import load_sweep
+    from jobs.run.executor import RayCluster
+
+    if ray.is_initialized():
+        ray.shutdown()
+    sweep = load_sweep([*SMOKE, f"tracking.store_dir={tmp_path}", "cluster.ship_code=true"])
+
+    @ray.remote(num_cpus=1)
+    def shipped():
+        import sys
+
+        return sorted(name for entry in sys.path if "runtime_resources" in entry
+                      for name in ("qlambda", "jobs")
+                      if Path(entry, name, "__init__.py").is_file())
+
+    with RayCluster(sweep.cluster):
+        found = ray.get(shipped.remote(), timeout=120)
+    assert found == ["jobs", "qlambda"], f"the packages a worker finds shipped: {found}"

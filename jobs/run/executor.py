@@ -52,6 +52,7 @@ try:  # Ray's private GCS client (it may move): without it ray.init has to tell
 except ImportError:
     grpc = None
 
+import jobs
 from jobs import vocab
 from jobs.errors import SetupError, UserError
 from jobs.run import local_ray
@@ -60,6 +61,7 @@ if TYPE_CHECKING:  # types only: the driver (jobs.run.sweep) hands them in
     from jobs.run.grid import ClusterOptions, RunSpec
     from jobs.run.spool import Spool
     from jobs.run.tracking import Tracker
+import qlambda
 from qlambda import KernelCompileError
 
 WAIT_S = 0.25  # the loop's tick: how fast it notices a signal with nothing finishing
@@ -109,7 +111,8 @@ class RayCluster:
             return
         probe_address(opts.address, opts.connect_timeout_s)
         try:
-            ray.init(address=opts.address, logging_level=logging.WARNING, log_to_driver=True)
+            ray.init(address=opts.address, logging_level=logging.WARNING, log_to_driver=True,
+                     runtime_env=shipped_code(opts.ship_code))
         except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
             raise UserError(f"cluster.address={opts.address}: cannot join the Ray cluster "
                             f"({type(exc).__name__}: {_first_line(exc)})") from exc
@@ -125,7 +128,7 @@ class RayCluster:
                                          runtime_envs=opts.ship_code) as lean:
                     ray.init(address="local", num_cpus=opts.num_cpus or os.cpu_count() or 1,
                              include_dashboard=opts.dashboard, logging_level=logging.WARNING,
-                             log_to_driver=not lean,
+                             log_to_driver=not lean, runtime_env=shipped_code(opts.ship_code),
                              _system_config=local_ray.system_config(opts.dashboard))
                 return
             except Exception as exc:  # noqa: BLE001 - Ray raises bare Exceptions here
@@ -216,6 +219,15 @@ class RayCluster:
         stopping, self._stopping = self._stopping, None
         if stopping is not None:
             stopping.join()
+
+
+def shipped_code(ship_code: bool) -> dict[str, Any] | None:
+    """The job's runtime env with ``cluster.ship_code=true``: the qlambda and jobs packages'
+    folders as py_modules, uploaded by ``ray.init`` to every worker of the job (Ray 2.61
+    takes local folders at the job level only, not in an actor's options)."""
+    if not ship_code:
+        return None
+    return {"py_modules": [os.path.dirname(package.__file__) for package in (qlambda, jobs)]}
 
 
 class RayDied(SetupError):

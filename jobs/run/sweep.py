@@ -187,7 +187,7 @@ def compile_kernels(learners, stream=None) -> float:
 
 def _start_pool(sweep: Sweep, cluster, worker_cls: type | None, learners):
     """The actors, started (not yet warm: see WorkerPool.wait_first_ready)."""
-    options = dict(ship_code=sweep.cluster.ship_code, spread=not sweep.cluster.is_local)
+    options = dict(spread=not sweep.cluster.is_local)
     worker = worker_cls or WorkerCore
     return WorkerPool.acquire((worker, tuple(options.items())),
                               lambda: actor_class(worker, **options), cluster.workers(),

@@ -24,7 +24,6 @@ from typing import Any
 
 import ray
 
-import jobs
 import qlambda
 from jobs.run.grid import RunSpec
 from qlambda.compile import modules
@@ -125,11 +124,10 @@ def without_blas_probe() -> Iterator[None]:
         sys.meta_path.remove(refused)
 
 
-def actor_class(cls: type = WorkerCore, ship_code: bool = False, spread: bool = False):
-    """``cls`` as a Ray actor of one CPU; the driver replaces dead actors itself."""
+def actor_class(cls: type = WorkerCore, spread: bool = False):
+    """``cls`` as a Ray actor of one CPU; the driver replaces dead actors itself. The code
+    shipped with ``cluster.ship_code=true`` is the job's runtime env (executor.shipped_code)."""
     options: dict[str, Any] = {"num_cpus": 1, "max_restarts": 0, "max_task_retries": 0}
     if spread:  # on a cluster: over its nodes, not packed onto the head
         options["scheduling_strategy"] = "SPREAD"
-    if ship_code:  # for clusters whose nodes do not have qlambda installed
-        options["runtime_env"] = {"py_modules": [qlambda, jobs]}
     return ray.remote(**options)(cls)
