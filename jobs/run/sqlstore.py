@@ -33,6 +33,7 @@ import os
 import sqlite3
 import uuid
 from collections.abc import Iterable, Iterator, Sequence
+from types import SimpleNamespace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -338,24 +339,22 @@ class SqlWriter:
         two searches for the same build every run they find whole, this sweep's own parent
         (its whole config) among them: 18 ms a poll, 0.7 CPU-s of Table 1's sweep."""
         with self._transaction(write=False) as connection:
-            connection.row_factory = sqlite3.Row
-            try:
-                infos = connection.execute(
-                    f"SELECT * FROM {self.runs} WHERE experiment_id = ? AND "
-                    "lifecycle_stage = 'active' AND run_uuid != ? AND run_uuid IN "
-                    f"(SELECT run_uuid FROM {self.tags} WHERE key = ? AND value = ?) AND "
-                    "(status = ? OR end_time >= ?)",
-                    (int(experiment_id), parent_run_id, vocab.TAG_ROLE, vocab.ROLE_SWEEP,
-                     vocab.RUNNING, ended_since_ms)).fetchall()
-            finally:
-                connection.row_factory = None
-            found: dict[str, list] = {r["run_uuid"]: [] for r in infos}
+            cursor = connection.cursor()
+            cursor.row_factory = _by_name  # this cursor's rows only: _run_info reads names
+            infos = cursor.execute(
+                f"SELECT * FROM {self.runs} WHERE experiment_id = ? AND "
+                "lifecycle_stage = 'active' AND run_uuid != ? AND run_uuid IN "
+                f"(SELECT run_uuid FROM {self.tags} WHERE key = ? AND value = ?) AND "
+                "(status = ? OR end_time >= ?)",
+                (int(experiment_id), parent_run_id, vocab.TAG_ROLE, vocab.ROLE_SWEEP,
+                 vocab.RUNNING, ended_since_ms)).fetchall()
+            found: dict[str, list] = {r.run_uuid: [] for r in infos}
             if found:
                 for run_uuid, key, value in connection.execute(
                         f"SELECT run_uuid, key, value FROM {self.tags} WHERE run_uuid IN "
                         f"({', '.join('?' * len(found))})", list(found)):
                     found[run_uuid].append(RunTag(key, value))
-        return [Run(_run_info(_Row(r), found[r["run_uuid"]]), RunData(tags=found[r["run_uuid"]]))
+        return [Run(_run_info(r, found[r.run_uuid]), RunData(tags=found[r.run_uuid]))
                 for r in infos]
 
 
@@ -373,14 +372,10 @@ class Latest(NamedTuple):
         return (self.step, self.timestamp, self.value)
 
 
-class _Row:
-    """A sqlite3.Row read by attribute, as _run_info reads SQLAlchemy's rows."""
-
-    def __init__(self, row: sqlite3.Row):
-        self._row = row
-
-    def __getattr__(self, name: str) -> Any:
-        return self._row[name]
+def _by_name(cursor: sqlite3.Cursor, row: tuple) -> SimpleNamespace:
+    """A row read by column name, as _run_info reads SQLAlchemy's rows."""
+    names = [column[0] for column in cursor.description]
+    return SimpleNamespace(**dict(zip(names, row, strict=True)))
 
 
 def child_runs(store, experiment_id: str, parent_run_id: str, chunk: int = 500) -> list:

@@ -64,10 +64,11 @@ def _tune_sqlite() -> None:
     """Commit without an fsync per transaction on SQLite files in WAL mode
     (synchronous=NORMAL: a crash of the process loses nothing; a power cut may lose the last
     commits, which the spool and the resume query redo). QLAMBDA_SQLITE_SYNC=full turns it
-    off. Set once per connection (the setting lasts as long as the connection): MLflow opens
-    a session per store call, and a check on every checkout cost two statements each."""
+    off (jobs.run.sqlstore.normal_sync decides, for MLflow's connections and the writer's).
+    Set once per connection (the setting lasts as long as the connection): MLflow opens a
+    session per store call, and a check on every checkout cost two statements each."""
     global _SQLITE_TUNED
-    if _SQLITE_TUNED or os.environ.get("QLAMBDA_SQLITE_SYNC", "").lower() == "full":
+    if _SQLITE_TUNED:
         return
     from sqlalchemy import event
     from sqlalchemy.engine import Engine
