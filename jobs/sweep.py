@@ -87,10 +87,9 @@ def parse_args(argv: list[str]) -> Args:
 def report_step(done, standby=None) -> None:
     """The sweep's last step (``report: true``): the report of its parent run, its files under
     the store dir (the cwd stays clean). This process reads the runs and logs the report
-    (jobs.report.results: MLflow is imported here already); the standby process builds it
-    when there is one (jobs.report.standby: its imports are done, and MLflow is not among
-    them), else this process. The runs are recorded: a report that fails is a warning, not
-    the sweep's failure."""
+    (jobs.report.results, through the store's client); the standby process builds it when
+    there is one (jobs.report.standby: its imports are done meanwhile), else this process.
+    The runs are recorded: a report that fails is a warning, not the sweep's failure."""
     if not done.sweep.report:
         return
     out_dir = done.store_dir / "reports" / done.parent_run_id
@@ -141,8 +140,8 @@ def _main(argv: list[str], standby: Standby | None = None) -> int:
             config["debug"] = True
         sweep = parse_sweep(config)
         # The run and report wings are imported once the config is valid: --help, --cfg and
-        # bad input answer in about 1 s, without the wings' 4 s of imports (python -X
-        # importtime: mlflow 1.6 s, scipy.stats 1.1 s, matplotlib 0.9 s, ray 0.4 s). The
+        # bad input answer in about 1 s, without the wings' imports (python -X importtime:
+        # scipy.stats 1.1 s, matplotlib 0.9 s, ray 0.4 s; MLflow 3.1 CPU-s off SQLite). The
         # report wing's are done meanwhile in a process of its own, at the lowest priority
         # (jobs.report.standby).
         if not sweep.report or sweep.dry_run:

@@ -57,10 +57,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def _main(argv: list[str]) -> int:
     args = parse_args(argv)
     # The report wing is imported once the arguments parse: --help and a bad flag answer in
-    # about 1 s, without the wing's 3.6 s of imports (python -X importtime: mlflow 1.6 s,
-    # scipy.stats 1.1 s, matplotlib 0.9 s).
-    from mlflow.exceptions import MlflowException
-
+    # about 1 s, without the wing's imports (python -X importtime: scipy.stats 1.1 s,
+    # matplotlib 0.9 s; MLflow 3.1 CPU-s where the store is not the local SQLite file).
     from jobs.report import table1
 
     tracking_uri = args.tracking_uri or vocab.default_tracking_uri()
@@ -70,8 +68,10 @@ def _main(argv: list[str]) -> int:
                                          out_dir=args.out, log=not args.no_log, echo=True,
                                          accept_code_versions=args.accept_code_versions,
                                          rerun_timings=args.rerun_timings)
-    except (MlflowException, OSError) as err:  # the store refused or broke: the user's to fix
-        raise UserError(f"{type(err).__name__}: {one_line(err)}") from err
+    except Exception as err:
+        if not isinstance(err, OSError) and getattr(err, "error_code", None) is None:
+            raise  # not the store's refusal (MLflow's or the lite client's, with its code)
+        raise UserError(f"{type(err).__name__}: {one_line(err)}") from err  # the user's to fix
     if args.strict and report.failed_claims:
         numbers = ", ".join(str(c.number) for c in report.failed_claims)
         raise CheckFailed(f"--strict: claim(s) {numbers} FAILED")

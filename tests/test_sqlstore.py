@@ -1,7 +1,8 @@
 """jobs.run.sqlstore writes a child run in one transaction per call on the SQLite store: it must
 leave exactly the rows MLflow's client API leaves (run, tags, params, metric history, latest
-metrics, status) and its bulk curve reads must return what get_metric_history returns. If an
-MLflow upgrade changes what a run is made of, these tests fail first."""
+metrics, status) and its bulk reads must return what search_runs and get_metric_history
+return. If an MLflow upgrade changes what a run is made of, these tests fail first
+(tests/test_liteclient.py checks the rest of the client API it stands in for)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import time
 import numpy as np
 import pytest
 from conftest import SMOKE
+from mlflow.tracking import MlflowClient
 
 from jobs import vocab
 from jobs.run import sqlstore, tracking
@@ -34,16 +36,23 @@ def payload(n_blocks: int = 4, bad: bool = False) -> dict:
 
 @pytest.fixture
 def trackers(tmp_store, monkeypatch):
-    """(the client API's tracker, sqlstore's tracker) on one store, clocks fixed."""
+    """(MLflow's client API's tracker, sqlstore's tracker) on one store, clocks fixed."""
     monkeypatch.setattr(vocab, "now_ms", lambda: NOW)  # the one clock of tracking and sqlstore
     sweep = load_sweep([*SMOKE, *tmp_store.overrides])
     fast = tracking.Tracker(sweep.tracking)
     fast.ensure_experiment()
     assert fast.sql is not None, "the default SQLite store takes the one-transaction path"
-    slow = tracking.Tracker(sweep.tracking)
+    slow = mlflow_tracker(sweep.tracking)
     slow.ensure_experiment()
-    slow._sql = None  # the client API, for comparison
     return slow, fast, sweep.specs
+
+
+def mlflow_tracker(opts) -> tracking.Tracker:
+    """A tracker that goes through MLflow's own client only, for comparison."""
+    tracker = tracking.Tracker(opts)
+    tracker._client = MlflowClient(tracking_uri=tracker.uri)
+    tracker._sql = None
+    return tracker
 
 
 def rows(db: str, run_id: str) -> dict[str, list]:
@@ -126,11 +135,8 @@ def test_a_repeated_finish_is_harmless_and_a_changed_param_is_refused(trackers):
     before = rows(db_path(fast), run_id)
     fast.finish_child(run_id, specs[0], payload(), attempts=1)  # a replay of the same result
     assert rows(db_path(fast), run_id) == before
-    from mlflow.entities import Param
-    from mlflow.exceptions import MlflowException
-
-    with pytest.raises(MlflowException, match="Changing param values"):
-        fast.sql.finish_run(run_id, [], [Param("seed", "999")], [], "FAILED")
+    with pytest.raises(sqlstore.StoreError, match="Changing param values"):
+        fast.sql.finish_run(run_id, [], [sqlstore.Param("seed", "999")], [], "FAILED")
     assert rows(db_path(fast), run_id) == before, \
         "a refused write leaves nothing behind (its status update rolled back too)"
 
@@ -172,13 +178,11 @@ def test_a_metric_series_is_checked_as_mlflow_checks_a_metric(trackers):
     parent = fast.start_parent(name="p", tags={}, params={}, artifacts={})
     run_id = fast.start_child(specs[0], parent, {})
     before = rows(db_path(fast), run_id)
-    from mlflow.exceptions import MlflowException
-
     bad_name = tracking.Series("a//b", np.ones(2), np.arange(2), NOW)
-    with pytest.raises(MlflowException, match="a//b"):
+    with pytest.raises(sqlstore.StoreError, match="a//b"):
         fast.sql.finish_run(run_id, [bad_name], [], [], "FINISHED")
     ragged = tracking.Series("r", np.ones(3), np.arange(2), NOW)
-    with pytest.raises(MlflowException, match="3 values for 2 steps"):
+    with pytest.raises(sqlstore.StoreError, match="3 values for 2 steps"):
         fast.sql.finish_run(run_id, [ragged], [], [], "FINISHED")
     assert rows(db_path(fast), run_id) == before, "a refused series leaves nothing behind"
 
@@ -204,9 +208,8 @@ def test_bulk_curves_are_what_get_metric_history_returns(trackers):
         fast.finish_child(run_id, spec, payload(n_blocks=3 + i, bad=i == 1), attempts=1)
         ids.append(run_id)
     ids.append(fast.start_child(specs[3], parent, {}))  # no curves at all
-    store = sqlstore.sql_store(fast.client)
     for key in (vocab.C_REWARD, vocab.C_CPU):
-        bulk = sqlstore.curves(store, ids, key, chunk=2)
+        bulk = fast.sql.curves(ids, key, chunk=2)
         assert all(bulk.get(run_id) for run_id in ids[:3]), f"no {key} read back"
         for run_id in ids:
             one = fast.client.get_metric_history(run_id, key)
@@ -228,13 +231,23 @@ def test_child_runs_are_what_search_runs_returns(trackers):
     query = f"tags.`{vocab.TAG_PARENT}` = '{parent}'"
     expected = slow.client.search_runs([slow.experiment_id], query, max_results=1000,
                                        order_by=["attributes.start_time ASC"])
-    got = sqlstore.child_runs(sqlstore.sql_store(fast.client), fast.experiment_id, parent)
+    got = fast.sql.child_runs(fast.experiment_id, parent)
     assert [r.info.run_id for r in got] == [r.info.run_id for r in expected]
     assert len(got) == len(specs) - 2
     for a, b in zip(got, expected, strict=True):
-        assert a.info.to_proto() == b.info.to_proto()
-        assert (a.data.params, a.data.tags) == (b.data.params, b.data.tags)
-        assert repr(sorted(a.data.metrics.items())) == repr(sorted(b.data.metrics.items()))
+        assert same_run(a, b)
+
+
+INFO = ("run_id", "run_name", "experiment_id", "user_id", "status", "start_time", "end_time",
+        "lifecycle_stage", "artifact_uri")
+
+
+def same_run(a, b) -> bool:
+    """Two runs (sqlstore's and MLflow's entities) with the same info and data."""
+    assert {f: getattr(a.info, f) for f in INFO} == {f: getattr(b.info, f) for f in INFO}
+    assert (a.data.params, a.data.tags) == (b.data.params, b.data.tags)
+    assert repr(sorted(a.data.metrics.items())) == repr(sorted(b.data.metrics.items()))
+    return True
 
 
 def test_the_look_for_rival_sweeps_is_what_the_clients_searches_find(trackers):
@@ -268,7 +281,7 @@ def test_the_look_for_rival_sweeps_is_what_the_clients_searches_find(trackers):
     verdicts(True, "a RUNNING sweep at work on another host")
     fast.client.delete_run(elsewhere)
     verdicts(False, "a deleted sweep")
-    fast.client.set_terminated(gone, vocab.FAILED)
+    fast.client.set_terminated(gone, vocab.FAILED, end_time=int(time.time() * 1000))
     verdicts(True, "a sweep that ended since this one planned")
 
 

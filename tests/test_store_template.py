@@ -66,11 +66,20 @@ def test_a_store_from_the_template_holds_what_a_migrated_one_holds(tmp_path, cac
     assert template.stat().st_mtime_ns == stamp, "the second store must copy the template"
     a, b = contents(migrated), contents(copied)
     differ = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
-    assert set(differ) <= {"rows experiments"}, f"the two stores differ in {differ}"
-    # the Default experiment: MLflow's own row for each store's path, nothing else differs
-    assert [r[:2] + r[3:] for r in a["rows experiments"]] == \
-        [r[:2] + r[3:] for r in b["rows experiments"]], "the Default experiments differ"
+    assert not differ, f"the two stores differ in {differ}"  # the Default experiment too
     assert a["journal_mode"] == "wal", "a new store is in WAL mode from the start"
+
+
+@pytest.mark.parametrize("setting", [("_MLFLOW_SERVER_ARTIFACT_ROOT", "/srv/artifacts"),
+                                     ("QLAMBDA_STORE_CLIENT", "mlflow")])
+def test_a_copy_is_finished_by_mlflow_where_its_settings_change_the_store(
+        tmp_path, cache, monkeypatch, setting):
+    """A server's artifact root moves the Default experiment's artifacts: the lite client
+    does not know where, so MLflow itself finishes the copy (and opens the store after)."""
+    monkeypatch.setenv(*setting)
+    migrated = make(tmp_path / "a" / "mlflow.db")
+    copied = make(tmp_path / "b" / "mlflow.db")
+    assert contents(migrated)["rows experiments"] == contents(copied)["rows experiments"]
 
 
 def test_a_store_from_the_template_works_like_any_other(tmp_path, cache):

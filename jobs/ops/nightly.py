@@ -53,11 +53,13 @@ from jobs.report.stats import (
     paired_by_maze,
     t_interval,
 )
+from jobs.run import liteclient
 from jobs.run.config import compose_config as compose_sweep_config
 from jobs.run.config import resolve
 from jobs.run.executor import probe_address
 from jobs.run.grid import parse_sweep
 from jobs.run.spool import driver_id
+from jobs.run.sqlstore import Metric, Param, RunTag
 from jobs.run.tracking import Tracker
 
 NIGHTLY_GROUP = "+nightly=default"  # conf/nightly/default.yaml, composed over conf/sweep.yaml
@@ -492,14 +494,15 @@ def record(tracker, run_id: str, summary: str, findings: Sequence[Finding], opts
     client.log_text(run_id, summary, vocab.A_NIGHTLY_SUMMARY)
     client.log_dict(run_id, {"status": status, "baseline": baseline, "options": asdict(opts),
                              "findings": [asdict(f) for f in findings]}, vocab.A_NIGHTLY_COMPARISON)
-    for key in ("total_tolerance", "cpu_tolerance"):
-        client.log_param(run_id, f"nightly.{key}", getattr(opts, key))
-    client.log_param(run_id, "nightly.claims_must_hold", list(opts.claims_must_hold))
-    client.log_metric(run_id, "nightly_regressions", sum(f.regression for f in findings))
-    tags = {vocab.TAG_NIGHTLY: opts.date, vocab.TAG_NIGHTLY_BASELINE: baseline or "paper",
-            vocab.TAG_NIGHTLY_STATUS: status}
-    for key, value in tags.items():
-        client.set_tag(run_id, key, value)
+    params = [Param(f"nightly.{key}", str(getattr(opts, key)))  # str(): as log_param writes
+              for key in ("total_tolerance", "cpu_tolerance")]
+    params.append(Param("nightly.claims_must_hold", str(list(opts.claims_must_hold))))
+    metrics = [Metric("nightly_regressions", float(sum(f.regression for f in findings)),
+                      vocab.now_ms(), 0)]
+    tags = [RunTag(vocab.TAG_NIGHTLY, opts.date),
+            RunTag(vocab.TAG_NIGHTLY_BASELINE, baseline or "paper")]
+    client.log_batch(run_id, *liteclient.entities(client, metrics, params, tags))
+    client.set_tag(run_id, vocab.TAG_NIGHTLY_STATUS, status)  # last: a verdict is whole
 
 
 # --- the night ------------------------------------------------------------------------------

@@ -1,7 +1,8 @@
-"""A report's MLflow side: read a sweep's child runs back from MLflow into plain records, sort
-out which may be averaged into Table 1 (``prepare``), and log a built report to the sweep's
-parent run (``log``). MLflow is imported by the functions that use it, so the records and
-this module import without it.
+"""A report's MLflow side: read a sweep's child runs back from the store into plain records,
+sort out which may be averaged into Table 1 (``prepare``), and log a built report to the
+sweep's parent run (``log``). The store's client (jobs.run.liteclient: on the local SQLite
+store MLflow's tables without MLflow) is imported by the functions that use it, so the
+records and this module import without it.
 
 Only what the store holds is used, so a table can be rebuilt long after the sweep on another
 machine. The sweep's runs are its child runs plus the FINISHED runs of earlier sweeps it
@@ -39,9 +40,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-# MLflow (with jobs.run.sqlstore) is imported by the functions that use the store, not here:
+# The store is read and written through jobs.run.liteclient, imported by the functions that
+# use it: on the local SQLite store MLflow is never imported (2.6 CPU-s, pandas among it), and
 # the report's standby process builds a report from the records the sweep's process read
-# (``prepare``), and never imports it (2.6 CPU-s, pandas among it)
+# (``prepare``) without touching the store
 from jobs import vocab
 from jobs.errors import UserError
 from jobs.run.grid import REPORTS, parse_sweep
@@ -207,10 +209,21 @@ def quiet_mlflow():
 
 
 def client_for(tracking_uri: str):
-    from mlflow import MlflowClient
+    """The store's client: on the local SQLite store jobs.run.liteclient's (no MLflow import),
+    else MLflow's."""
+    from jobs.run import liteclient
 
     check_reachable(tracking_uri)
-    return MlflowClient(tracking_uri=tracking_uri)
+    return liteclient.client_for(tracking_uri)
+
+
+def _sql_reader(client):
+    """The SQLite store's reader (jobs.run.sqlstore.SqlWriter) of ``client``, or None."""
+    from jobs.run import liteclient, sqlstore
+
+    if isinstance(client, liteclient.LiteClient):
+        return client.writer
+    return sqlstore.SqlWriter.for_client(client)
 
 
 # --- finding the sweep ----------------------------------------------------------------------
@@ -219,12 +232,12 @@ def client_for(tracking_uri: str):
 def find_sweep(client, tracking_uri: str, experiment_name: str | None,
                parent_run_id: str | None) -> RecordedSweep:
     """The named parent run, or the latest sweep of ``experiment_name``."""
-    from mlflow.exceptions import MlflowException
-
     if parent_run_id:
         try:
             run = client.get_run(parent_run_id)
-        except MlflowException:
+        except Exception as exc:
+            if getattr(exc, "error_code", None) is None:  # not the store's (MLflow's) error
+                raise
             raise UserError(f"no run {parent_run_id!r} in {tracking_uri}") from None
         experiment = client.get_experiment(run.info.experiment_id)
         if experiment_name and experiment.name != experiment_name:
@@ -264,12 +277,10 @@ def _sweep(tracking_uri, experiment, run) -> RecordedSweep:
 
 def child_runs(client, sweep: RecordedSweep) -> list:
     """Every live child run of the sweep's parent (all pages; on a SQLite store read with
-    a few queries: ``jobs.run.sqlstore.child_runs``)."""
-    from jobs.run import sqlstore
-
-    store = sqlstore.sql_store(client)
-    if store is not None:
-        return sqlstore.child_runs(store, sweep.experiment_id, sweep.run_id)
+    a few queries: ``jobs.run.sqlstore.SqlWriter.child_runs``)."""
+    reader = _sql_reader(client)
+    if reader is not None:
+        return reader.child_runs(sweep.experiment_id, sweep.run_id)
     query = f"tags.`{vocab.TAG_PARENT}` = '{sweep.run_id}'"
     runs, token = [], None
     while True:
@@ -324,24 +335,21 @@ def to_point(run) -> Point:
 def with_curves(client, points: Iterable[Point], names: Sequence[str] = FIGURE_CURVES,
                 threads: int = 8) -> list[Point]:
     """The points with their step-metric curves (step = environment steps) read back. On a
-    SQLite store one query per curve for all runs (``jobs.run.sqlstore.curves``); elsewhere one
-    request per run and curve, several at a time (a tracking server answers in parallel)."""
-    from jobs.run import sqlstore
-
+    SQLite store one query per curve for all runs (``jobs.run.sqlstore.SqlWriter.curves``);
+    elsewhere one request per run and curve, several at a time (a tracking server answers in
+    parallel)."""
     points = list(points)
-    store = sqlstore.sql_store(client)
-    if store is not None:
-        curves = _bulk_curves(store, [p.run_id for p in points], names)
+    reader = _sql_reader(client)
+    if reader is not None:
+        curves = _bulk_curves(reader, [p.run_id for p in points], names)
     else:
         with ThreadPoolExecutor(max_workers=threads) as pool:
             curves = list(pool.map(lambda p: _curves(client, p.run_id, names), points))
     return [replace(p, curves=c) for p, c in zip(points, curves, strict=True)]
 
 
-def _bulk_curves(store, run_ids: list[str], names: Sequence[str]) -> list[dict]:
-    from jobs.run import sqlstore
-
-    histories = {name: sqlstore.curves(store, run_ids, name) for name in names}
+def _bulk_curves(reader, run_ids: list[str], names: Sequence[str]) -> list[dict]:
+    histories = {name: reader.curves(run_ids, name) for name in names}
     return [_as_curves({name: histories[name].get(run_id, []) for name in names})
             for run_id in run_ids]
 
@@ -656,9 +664,8 @@ def retime(sweep, selection, config) -> tuple[dict, list[str]]:
 # The building side (jobs.report.table1, and a preset's own report module: tables, figures,
 # claims) takes what ``prepare`` read, plain records, and hands back files and plain data
 # (``table1.log_view``). So the sweep's standby process (jobs.report.standby) builds its
-# sweep's report without importing MLflow, from what the sweep's own process, which has it
-# imported already, read and then logs: MLflow, with pandas, is imported once a sweep, not
-# twice (2.6 CPU-s). ``python -m jobs.table1`` does all three in one process.
+# sweep's report without touching the store, from what the sweep's own process read and then
+# logs. ``python -m jobs.table1`` does all three in one process.
 
 TABLE1 = "jobs.report.table1"
 
@@ -751,28 +758,34 @@ def log(view: Mapping[str, Any]) -> None:
     each claim as a tag (verdict, statistic, interval) and metrics (``claim_<n>_statistic``,
     ``_low``, ``_high``). Rebuilding a report replaces the earlier one instead of appending
     to it."""
-    from mlflow import MlflowClient
-    from mlflow.entities import Metric, RunTag
+    from jobs.run import liteclient
+    from jobs.run.sqlstore import Metric, RunTag
 
-    client = MlflowClient(tracking_uri=view["tracking_uri"])
+    client = liteclient.client_for(view["tracking_uri"])
     run_id = view["run_id"]
-    with quiet_mlflow():
-        for path in view["files"]:  # only ours: --out may name a folder holding more
-            client.log_artifact(run_id, path, vocab.A_REPORT_DIR)
-        _log_table(client, run_id, view["table"])
-    now = vocab.now_ms()
-    client.log_batch(run_id, metrics=[Metric(k, v, now, 0) for k, v in view["metrics"]],
-                     tags=[RunTag(k, v) for k, v in view["tags"]])
+    try:
+        with quiet_mlflow():
+            for path in view["files"]:  # only ours: --out may name a folder holding more
+                client.log_artifact(run_id, path, vocab.A_REPORT_DIR)
+            _log_table(client, run_id, view["table"])
+        now = vocab.now_ms()
+        metrics, _, tags = liteclient.entities(
+            client, [Metric(k, float(v), now, 0) for k, v in view["metrics"]], (),
+            [RunTag(k, v) for k, v in view["tags"]])
+        client.log_batch(run_id, metrics=metrics, tags=tags)
+    finally:
+        if isinstance(client, liteclient.LiteClient):
+            client.close()
 
 
 def _log_table(client, run_id: str, data: dict[str, list]) -> None:
+    from jobs.run import liteclient
+
     existing = {f.path for f in client.list_artifacts(run_id, vocab.A_REPORT_DIR)}
     if vocab.A_TABLE not in existing:
         client.log_table(run_id, data=data, artifact_file=vocab.A_TABLE)
         return
-    import pandas as pd  # log_table would append to it: overwrite it, in its format
-
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp:  # log_table would append: overwrite it
         path = Path(tmp) / Path(vocab.A_TABLE).name
-        pd.DataFrame(data).to_json(path, orient="split", index=False, date_format="iso")
+        path.write_text(liteclient.split_json(data), encoding="utf-8")
         client.log_artifact(run_id, str(path), vocab.A_REPORT_DIR)

@@ -7,9 +7,11 @@ time but for one row: the Default experiment, whose artifact location depends on
 store is made. So the first store made under a set of versions (MLflow, SQLAlchemy, alembic)
 is migrated as before and kept, without that row and in rollback-journal mode, as a template
 in the user's cache (``$QLAMBDA_STORE_CACHE``, else platformdirs' ``~/.cache/qlambda``,
-folder ``mlflow-stores``). A later store starts as a copy of it: MLflow, opening the copy,
-checks that its schema is current (as for any store) and adds the Default experiment itself.
-A template that does not open is removed and the store migrated as before.
+folder ``mlflow-stores``). A later store starts as a copy of it, finished as MLflow would
+finish it (the Default experiment added: jobs.run.liteclient.open_fresh_copy) without
+importing MLflow. A template whose schema is not the installed MLflow's (``current``: its
+revision against the head of MLflow's migration scripts), or that does not open, is removed
+and the store migrated as before.
 
 tests/test_store_template.py checks that a store from the template holds what a migrated
 one holds.
@@ -18,7 +20,10 @@ one holds.
 from __future__ import annotations
 
 import contextlib
+import functools
+import importlib.util
 import os
+import re
 import shutil
 import sqlite3
 import tempfile
@@ -45,19 +50,20 @@ def template_path() -> Path:
     return cache_dir() / f"{versions}.db"
 
 
-def make_store(fresh: Path, open_store: Callable[[Path], None]) -> None:
+def make_store(fresh: Path, open_store: Callable[[Path], None],
+               open_copy: Callable[[Path], None] | None = None) -> None:
     """A new store at ``fresh`` (a path where nothing is): a copy of the template, opened by
-    ``open_store`` (which makes MLflow check it and add the Default experiment), or, with no
-    usable template, made by ``open_store`` from nothing (the migrations) and kept as the
-    template. ``open_store`` closes its connections before it returns."""
+    ``open_copy`` (default ``open_store``; it adds the Default experiment), or, with no
+    usable template, made by ``open_store`` from nothing (MLflow's migrations) and kept as
+    the template. Both close their connections before they return."""
     template = template_path()
-    if template.is_file() and not _is_migrated(template):
-        with contextlib.suppress(OSError):  # an empty file, another program's database
-            template.unlink()
+    if template.is_file() and not current(template):
+        with contextlib.suppress(OSError):  # an empty file, another program's database,
+            template.unlink()  # another schema
     if template.is_file():
         try:
             shutil.copyfile(template, fresh)
-            open_store(fresh)
+            (open_copy or open_store)(fresh)
             return
         except Exception:  # noqa: BLE001 - a broken or foreign template: migrate instead
             remove_sqlite(fresh)
@@ -91,17 +97,44 @@ def keep_as_template(store: Path, template: Path) -> None:
         remove_sqlite(partial)
 
 
-def _is_migrated(path: Path) -> bool:
-    """A store MLflow's migrations made: its alembic version recorded (an empty file is an
-    empty SQLite database, on which MLflow would simply migrate, every time)."""
+def revision(path: Path) -> str | None:
+    """The migration revision of the SQLite store ``path`` (None: none, or not a store)."""
     try:
-        con = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        con = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=20)
         try:
-            return len(con.execute("SELECT version_num FROM alembic_version").fetchall()) == 1
+            rows = con.execute("SELECT version_num FROM alembic_version").fetchall()
+            return rows[0][0] if len(rows) == 1 else None
         finally:
             con.close()
     except sqlite3.Error:
-        return False
+        return None
+
+
+_REVISION = re.compile(r"^(down_revision|revision)\s*=\s*(.+)$", re.MULTILINE)
+
+
+@functools.cache
+def head_revision() -> str | None:
+    """The revision the installed MLflow migrates a store to, read from its migration scripts
+    without importing it: the one revision no other revises (None: no MLflow, or not one)."""
+    spec = importlib.util.find_spec("mlflow")  # a top-level package: found, not imported
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    folder = Path(list(spec.submodule_search_locations)[0]) / "store" / "db_migrations" / \
+        "versions"
+    revisions, revised = set(), set()
+    for script in folder.glob("*.py"):
+        for name, value in _REVISION.findall(script.read_text(encoding="utf-8")):
+            found = set(re.findall(r"['\"](\w+)['\"]", value))
+            (revisions if name == "revision" else revised).update(found)
+    heads = revisions - revised
+    return heads.pop() if len(heads) == 1 else None
+
+
+def current(path: Path) -> bool:
+    """Is the SQLite store ``path`` at the installed MLflow's schema?"""
+    head = head_revision()
+    return head is not None and revision(path) == head
 
 
 def _version(name: str) -> str:

@@ -92,9 +92,10 @@ def run_sweep(sweep: Sweep, *, worker_cls: type | None = None, cwd: str | None =
 
 def _run_and_report(sweep, the_plan, tracker, cluster, worker_cls, learners, compile_s,
                     started, result, then, out) -> int:
-    # A local Ray's start is mostly waiting for its processes: a fresh store (importing
-    # MLflow's tables: about 3 CPU-s) is made meanwhile, in a thread. A cluster is joined
-    # first: one that does not answer leaves no store behind.
+    # A local Ray's start is mostly waiting for its processes: a fresh store is made
+    # meanwhile, in a thread (a copy of the template; MLflow's migrations, about 3 CPU-s,
+    # where there is none yet). A cluster is joined first: one that does not answer leaves
+    # no store behind.
     with ThreadPoolExecutor(1, thread_name_prefix="store") as side:
         overlap = cluster is not None and sweep.cluster.is_local
         store_ready = side.submit(tracker.ensure_experiment) if overlap else None

@@ -1,7 +1,9 @@
-"""The only module that speaks MLflow: store and experiment, parent and child runs, batched
-metrics, the resume query, and reading runs back. On the default SQLite store a child run's
-two writes go through ``jobs.run.sqlstore`` (a transaction each, where the client takes seven
-sessions over three calls).
+"""The run wing's one door to MLflow: store and experiment, parent and child runs, batched
+metrics, the resume query, and reading runs back. On the default SQLite store it goes through
+``jobs.run.liteclient`` (MLflow's client API without MLflow: its import, 3.1 CPU-s, was on the
+sweep's critical path), and a child run's two writes through ``jobs.run.sqlstore`` directly (a
+transaction each, where MLflow's client takes seven sessions over three calls). Anywhere else
+(a tracking server, another database) it is MLflow's client.
 
 Only the driver writes (actors return plain dicts), so the default SQLite store has one
 writer and a cluster's workers need no route to the tracking server. Reading the store
@@ -13,9 +15,7 @@ for up to ``tracking.retry_timeout_s`` before it is an error.
 from __future__ import annotations
 
 import getpass
-import logging
 import os
-import sqlite3
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -23,15 +23,14 @@ from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
-# MLflow (with SQLAlchemy and jobs.run.sqlstore, which import it) is imported where the store is
-# first opened, not here: `import mlflow` costs 1.6 s (python -X importtime), which a sweep on a
-# fresh store overlaps with its actors' start (jobs.run.sweep.run_sweep: ensure_experiment),
-# and which a sweep stopped by bad input or a dry run on a new store never pays.
+# MLflow is imported only where a store needs MLflow's own client (jobs.run.liteclient.usable):
+# a tracking server, another database, or the first store of an MLflow version (its migrations)
 from jobs import vocab
 from jobs.errors import UserError
-from jobs.run import store_template
+from jobs.run import liteclient, store_template
 from jobs.run.grid import RunSpec, TrackingOptions
 from jobs.run.spool import GONE, driver_id, driver_state
+from jobs.run.sqlstore import Metric, Param, RunTag, SqlWriter, enable_wal
 
 T = TypeVar("T")
 BATCH = 1000  # MLflow's limit of metrics per log_batch call
@@ -43,56 +42,12 @@ class TrackingError(RuntimeError):
     """A write that kept failing for retry_timeout_s."""
 
 
-def _quiet_mlflow() -> None:
-    # alembic and mlflow log INFO lines on store creation; the sweep has its own output
-    for name in ("alembic", "mlflow"):
-        logging.getLogger(name).setLevel(logging.WARNING)
-
-
 def _http_defaults(timeout_s: float) -> None:
     # MLflow's own HTTP retries go up to minutes; keep them short and retry ourselves, so a
     # dead server is reported within tracking.timeout_s and an outage within retry_timeout_s
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "2")
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR", "1")
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", str(max(int(timeout_s), 30)))
-
-
-_SQLITE_TUNED = False
-
-
-def _tune_sqlite() -> None:
-    """Commit without an fsync per transaction on SQLite files in WAL mode
-    (synchronous=NORMAL: a crash of the process loses nothing; a power cut may lose the last
-    commits, which the spool and the resume query redo). QLAMBDA_SQLITE_SYNC=full turns it
-    off (jobs.run.sqlstore.normal_sync decides, for MLflow's connections and the writer's).
-    Set once per connection (the setting lasts as long as the connection): MLflow opens a
-    session per store call, and a check on every checkout cost two statements each."""
-    global _SQLITE_TUNED
-    if _SQLITE_TUNED:
-        return
-    from sqlalchemy import event
-    from sqlalchemy.engine import Engine
-
-    from jobs.run.sqlstore import normal_sync
-
-    @event.listens_for(Engine, "connect")
-    def _normal_sync(dbapi_conn, _record):  # every SQLite connection of this process
-        if type(dbapi_conn).__module__.startswith("sqlite3"):
-            normal_sync(dbapi_conn)
-
-    _SQLITE_TUNED = True
-
-
-def _enable_wal(path: Path) -> None:
-    """WAL journal on the store (persistent, in the file): readers such as `mlflow ui` or
-    jobs.table1 no longer block the sweep's writes, and commits are cheaper."""
-    if os.environ.get("QLAMBDA_SQLITE_SYNC", "").lower() == "full":
-        return
-    con = sqlite3.connect(path, timeout=30)
-    try:
-        con.execute("PRAGMA journal_mode=WAL")
-    finally:
-        con.close()
 
 
 def _create_sqlite_store(path: Path) -> None:
@@ -102,19 +57,28 @@ def _create_sqlite_store(path: Path) -> None:
     half-made store would start the same migrations, and two processes migrating one file
     leave it unusable for good ("table ... already exists"). Two sweeps creating it at once:
     the first link wins and the other's file is discarded. The tables come from a template
-    when there is one (jobs.run.store_template: MLflow's migrations run once per version)."""
-    _quiet_mlflow()
+    when there is one (jobs.run.store_template: MLflow's migrations run once per version),
+    finished without MLflow (jobs.run.liteclient.open_fresh_copy)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fresh = path.with_name(f"{path.name}.{os.getpid()}.new")
     store_template.remove_sqlite(fresh)  # left by a creation that died
     try:
-        store_template.make_store(fresh, _open_new_store)
+        store_template.make_store(fresh, _open_new_store, _open_copy)
         try:
             os.link(fresh, path)  # never replaces: a store already there is kept
         except FileExistsError:
             pass
     finally:
         store_template.remove_sqlite(fresh)
+
+
+def _open_copy(path: Path) -> None:
+    """A template's copy finished as MLflow would (WAL, the Default experiment), without it
+    where the lite client will be used on it, else by MLflow (``_open_new_store``)."""
+    if liteclient.enabled():
+        liteclient.open_fresh_copy(path)
+    else:
+        _open_new_store(path)
 
 
 def _open_new_store(path: Path) -> None:
@@ -124,7 +88,8 @@ def _open_new_store(path: Path) -> None:
 
     from jobs.run.sqlstore import dispose_engines, sql_store
 
-    _enable_wal(path)
+    liteclient.quiet_mlflow()
+    enable_wal(path)
     try:
         sql_store(MlflowClient(tracking_uri=vocab.sqlite_uri(path)))  # migrated, or checked
     finally:  # opened or refused: closing the last connection folds the WAL into the file,
@@ -146,7 +111,7 @@ class Tracker:
         self.write_seconds = 0.0  # time spent in MLflow writes (reported on the parent run)
         self.retry_timeout_s = opts.retry_timeout_s  # lowered on the way out of a failed sweep
         self._client = None
-        self._sql = None  # jobs.run.sqlstore.SqlWriter on a local SQLite store
+        self._sql: SqlWriter | None = None  # the child runs' writer on a local SQLite store
         self.parent_started_ms = 0  # start time of this sweep's parent run
         self.planned_ms = 0  # when the resume query ran
         _http_defaults(opts.timeout_s)
@@ -154,17 +119,15 @@ class Tracker:
     # --- connection ------------------------------------------------------------------
     @property
     def client(self):
+        """A LiteClient on a store it can serve (jobs.run.liteclient.usable), else MLflow's."""
         if self._client is None:
-            from mlflow.tracking import MlflowClient
-
-            _quiet_mlflow()
+            if liteclient.usable(self.uri):
+                self._client = liteclient.LiteClient(self.uri)
+                self._sql = self._client.writer
+                return self._client
+            self._client = liteclient.mlflow_client(self.uri)
             if self.is_local_sqlite:
-                _tune_sqlite()
-            self._client = MlflowClient(tracking_uri=self.uri)
-            if self.is_local_sqlite:
-                from jobs.run.sqlstore import SqlWriter
-
-                self._sql = SqlWriter.for_client(self._client)
+                self._sql = SqlWriter.for_client(self._client, _now_ms)
         return self._client
 
     @property
@@ -257,7 +220,7 @@ class Tracker:
             if not path.exists():
                 self._retry("create the store", lambda: _create_sqlite_store(path))
             else:  # made elsewhere (mlflow ui, an older sweep): WAL from now on
-                self._retry("enable WAL", lambda: _enable_wal(path))
+                self._retry("enable WAL", lambda: enable_wal(path))
         return self._retry("open experiment", lambda: self._experiment(create=True))
 
     # --- writes ------------------------------------------------------------------------
@@ -284,7 +247,7 @@ class Tracker:
             self.write_seconds += time.perf_counter() - started
 
     def _batch(self, run_id: str, metrics=(), params=(), tags=()) -> None:
-        metrics = list(metrics)
+        metrics, params, tags = liteclient.entities(self.client, metrics, params, tags)
         for i in range(0, max(len(metrics), 1), BATCH):
             self._write("log_batch", self.client.log_batch, run_id, metrics=metrics[i:i + BATCH],
                         params=list(params) if i == 0 else [],
@@ -389,7 +352,8 @@ class Tracker:
         query per poll instead of one per run."""
         if self.sql is not None:
             others = self._retry("look up sweeps", lambda: self.sql.other_sweeps(
-                self.experiment_id, parent_id, self.planned_ms))
+                self.experiment_id, parent_id, self.planned_ms,
+                (vocab.TAG_ROLE, vocab.ROLE_SWEEP)))
             return any((r.info.end_time or -1) >= self.planned_ms or self.sweep_live(r)
                        for r in others)
         sweep = f"tags.`{vocab.TAG_ROLE}` = '{vocab.ROLE_SWEEP}'"
@@ -557,8 +521,8 @@ class Series(NamedTuple):
         return cls(key, np.array([float(value)]), np.zeros(1, dtype=np.int64),
                    timestamp)
 
-    def metrics(self) -> list:
-        """The points as MLflow Metric entities (for the client API)."""
+    def metrics(self) -> list[Metric]:
+        """The points as Metric entities (for the client API: Tracker._batch)."""
         return [_metric(self.key, value, self.timestamp, step)
                 for value, step in zip(self.values.tolist(), self.steps.tolist(), strict=True)]
 
@@ -576,21 +540,19 @@ def curve_series(result: dict[str, Any], curve_every: int | None, monitor_every:
                                  (vocab.C_CPU, cpu))]
 
 
-def _metric(key: str, value: Any, timestamp: int, step: int):
-    from mlflow.entities import Metric
+def _now_ms() -> int:
+    return vocab.now_ms()  # looked up on each call: tests fix the clock on vocab
 
+
+def _metric(key: str, value: Any, timestamp: int, step: int) -> Metric:
     return Metric(key, float(value), timestamp, step)
 
 
-def _params(params: dict[str, Any]) -> list:
-    from mlflow.entities import Param
-
+def _params(params: dict[str, Any]) -> list[Param]:
     return [Param(k, _text(v)) for k, v in params.items()]
 
 
-def _tags(tags: dict[str, Any]) -> list:
-    from mlflow.entities import RunTag
-
+def _tags(tags: dict[str, Any]) -> list[RunTag]:
     return [RunTag(k, _text(v)) for k, v in tags.items()]
 
 
