@@ -46,6 +46,17 @@ def fake_node(gcs: FakeGcs, raylet: FakeRaylet):
                            all_processes={"raylet": [SimpleNamespace(process=raylet)]})
 
 
+@pytest.mark.parametrize("dashboard", [False, True])
+def test_local_sockets_are_retried_often_and_as_patiently_as_rays_default(dashboard):
+    """Ray retries a local socket that is not listening yet (the raylet's object store, a
+    worker's raylet) every raylet_client_connect_timeout_milliseconds, 1 s by default: a
+    private Ray retries sooner, and gives up no sooner than Ray's 10 x 1 s."""
+    config = local_ray.system_config(dashboard)
+    every = config["raylet_client_connect_timeout_milliseconds"]
+    assert every <= 100, f"a socket retried every {every} ms"
+    assert every * config["raylet_client_num_connect_attempts"] >= 10 * 1000
+
+
 def test_the_wait_ends_when_the_raylet_has_registered():
     gcs = FakeGcs(alive_at=4)
     local_ray.await_registration(fake_node(gcs, FakeRaylet(None)), poll_s=0.001)

@@ -46,6 +46,14 @@ import ray
 LEAN_AGENT = str(Path(__file__).with_name("lean_agent.py"))  # the agents' stand-ins
 
 
+# A raylet connects to its own object store, a worker to its raylet, over a local socket and
+# retries after raylet_client_connect_timeout_milliseconds when it is not listening yet: 1 s
+# by default, which 1 start in 5 or 6 of a private Ray here waited in full (its object store's
+# thread not yet up). Retried every 50 ms instead, as patiently as Ray's 10 x 1 s.
+CONNECT_RETRY = {"raylet_client_connect_timeout_milliseconds": 50,
+                 "raylet_client_num_connect_attempts": 200}
+
+
 def system_config(dashboard: bool) -> dict[str, Any]:
     """A private local Ray's _system_config: no task workers started ahead (the sweep's
     actors then start as processes of their own: ray.init 3.9-4.0 s instead of 4.5-4.6, the
@@ -53,7 +61,8 @@ def system_config(dashboard: bool) -> dict[str, Any]:
     the dashboard to show them, no metrics collected. Measured here with two idle actors:
     0.86-1.02 CPU-s per 20 s in Ray's processes, against 1.0-1.2 with Ray's defaults."""
     config: dict[str, Any] = {"enable_worker_prestart": False,
-                              "prestart_worker_first_driver": False}
+                              "prestart_worker_first_driver": False,
+                              **CONNECT_RETRY}
     if not dashboard:
         config["enable_metrics_collection"] = False
     return config
