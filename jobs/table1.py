@@ -60,6 +60,7 @@ def _main(argv: list[str]) -> int:
     # about 1 s, without the wing's imports (python -X importtime: scipy.stats 1.1 s,
     # matplotlib 0.9 s; MLflow 3.1 CPU-s where the store is not the local SQLite file).
     from jobs.report import table1
+    from jobs.run.sqlstore import is_store_error
 
     tracking_uri = args.tracking_uri or vocab.default_tracking_uri()
     experiment = args.experiment or (None if args.parent_run else vocab.DEFAULT_EXPERIMENT)
@@ -69,8 +70,8 @@ def _main(argv: list[str]) -> int:
                                          accept_code_versions=args.accept_code_versions,
                                          rerun_timings=args.rerun_timings)
     except Exception as err:
-        if not isinstance(err, OSError) and getattr(err, "error_code", None) is None:
-            raise  # not the store's refusal (MLflow's or the lite client's, with its code)
+        if not isinstance(err, OSError) and not is_store_error(err):
+            raise  # a bug, not the store refusing
         raise UserError(f"{type(err).__name__}: {one_line(err)}") from err  # the user's to fix
     if args.strict and report.failed_claims:
         numbers = ", ".join(str(c.number) for c in report.failed_claims)

@@ -279,9 +279,10 @@ def test_a_batch_is_limited_as_mlflows_client_limits_it_on_this_store(store, met
 
 def test_run_names_and_start_times_are_taken_as_mlflow_takes_them(store):
     lite, ml, exp, db = store
-    for call in (lambda c: c.create_run(exp, tags={"mlflow.runName": "b"}, run_name="a"),):
-        assert either(lambda c=call: c(ml))[0] == either(lambda c=call: c(lite))[0] == \
-            "INVALID_PARAMETER_VALUE"
+    def mismatched(c):
+        return either(lambda: c.create_run(exp, tags={"mlflow.runName": "b"}, run_name="a"))[0]
+
+    assert mismatched(ml) == mismatched(lite) == "INVALID_PARAMETER_VALUE"
     for client in (ml, lite):
         made = [client.create_run(exp, run_name=""), client.create_run(exp, start_time=0,
                                                                        run_name="t"),

@@ -236,7 +236,9 @@ def find_sweep(client, tracking_uri: str, experiment_name: str | None,
         try:
             run = client.get_run(parent_run_id)
         except Exception as exc:
-            if getattr(exc, "error_code", None) is None:  # not the store's (MLflow's) error
+            from jobs.run.sqlstore import is_store_error
+
+            if not is_store_error(exc):
                 raise
             raise UserError(f"no run {parent_run_id!r} in {tracking_uri}") from None
         experiment = client.get_experiment(run.info.experiment_id)

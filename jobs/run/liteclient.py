@@ -90,7 +90,7 @@ def open_fresh_copy(path: Path) -> None:
     WAL on, and the Default experiment, its artifacts in ./mlruns/0 of the working folder
     (MLflow's default artifact root for a client given no other)."""
     sqlstore.enable_wal(path)
-    writer = sqlstore.SqlWriter(path, _now_ms)
+    writer = sqlstore.SqlWriter(path, clock)
     try:
         writer.add_default_experiment(sqlstore.append_to_uri_path(os.path.abspath("mlruns"),
                                                                   "0"))
@@ -98,8 +98,9 @@ def open_fresh_copy(path: Path) -> None:
         writer.close()
 
 
-def _now_ms() -> int:
-    return vocab.now_ms()  # looked up on each call: tests fix the clock on vocab
+def clock() -> int:
+    """The writers' clock: vocab.now_ms, looked up on each call (tests fix it on vocab)."""
+    return vocab.now_ms()
 
 
 def client_for(tracking_uri: str):
@@ -199,7 +200,7 @@ class LiteClient:
 
     def __init__(self, tracking_uri: str):
         self.tracking_uri = tracking_uri
-        self.writer = sqlstore.SqlWriter(vocab.sqlite_path(tracking_uri), _now_ms)
+        self.writer = sqlstore.SqlWriter(vocab.sqlite_path(tracking_uri), clock)
         self._mlflow = None
 
     @property
@@ -264,7 +265,7 @@ class LiteClient:
 
     def set_tag(self, run_id: str, key: str, value: Any, synchronous=None) -> None:
         if key == sqlstore.RUN_NAME_TAG and not str(value):  # MLflow ignores an empty name
-            self.writer.get_run(run_id)
+            self.writer.artifact_uri(run_id)  # but not a missing run
             return
         self.writer.finish_run(run_id, [], [], [RunTag(key, str(value))], None)
 
@@ -287,7 +288,7 @@ class LiteClient:
 
     # --- artifacts: files in the run's artifact folder, as MLflow's local store keeps them --
     def _folder(self, run_id: str) -> Path | None:
-        uri = self.writer.get_run(run_id).info.artifact_uri
+        uri = self.writer.artifact_uri(run_id)
         return _local_path(uri) if _is_absolute_local(uri) else None
 
     def log_artifact(self, run_id: str, local_path: str, artifact_path: str | None = None):
@@ -368,6 +369,7 @@ class _Single:
 
     def __init__(self, key, value, step, timestamp):
         self.key, self.values, self.steps, self.timestamp = key, [value], [step], timestamp
+        # checked as given: the series holds floats, in which a None or a string is lost
         sqlstore.check_metric(key, value, timestamp, step)
 
 

@@ -67,6 +67,12 @@ class StoreError(Exception):
         self.message, self.error_code = message, error_code
 
 
+def is_store_error(exc: BaseException) -> bool:
+    """A store's refusal with its code (a StoreError, or MLflow's MlflowException), not a
+    bug: both carry ``error_code``."""
+    return getattr(exc, "error_code", None) is not None
+
+
 # --- entities: MLflow's attribute names, nothing else ---------------------------------------
 class Metric(NamedTuple):
     key: str
@@ -274,11 +280,16 @@ def _close(connection: sqlite3.Connection) -> None:
     connection.close()
 
 
+def full_sync() -> bool:
+    """QLAMBDA_SQLITE_SYNC=full: no WAL and an fsync per commit (a store on NFS)."""
+    return os.environ.get("QLAMBDA_SQLITE_SYNC", "").lower() == "full"
+
+
 def normal_sync(connection: sqlite3.Connection) -> None:
     """synchronous=NORMAL on ``connection`` if its file is in WAL mode (a commit without an
     fsync: jobs.run.liteclient.tune_sqlite, which sets it on MLflow's connections), unless
     QLAMBDA_SQLITE_SYNC=full."""
-    if os.environ.get("QLAMBDA_SQLITE_SYNC", "").lower() == "full":
+    if full_sync():
         return
     if str(connection.execute("PRAGMA journal_mode").fetchone()[0]).lower() == "wal":
         connection.execute("PRAGMA synchronous=NORMAL")
@@ -288,7 +299,7 @@ def enable_wal(path: str | os.PathLike) -> None:
     """WAL journal on the store (persistent, in the file): readers such as `mlflow ui` or
     jobs.table1 no longer block the sweep's writes, and commits are cheaper (unless
     QLAMBDA_SQLITE_SYNC=full)."""
-    if os.environ.get("QLAMBDA_SQLITE_SYNC", "").lower() == "full":
+    if full_sync():
         return
     con = sqlite3.connect(path, timeout=30)
     try:
@@ -589,6 +600,15 @@ class SqlWriter:
                                (values[RUN_NAME_TAG], run_id))
 
     # --- reads ----------------------------------------------------------------------------
+    def artifact_uri(self, run_id: str) -> str:
+        """The run's artifact URI (MLflow's error if there is no such run)."""
+        with self._transaction(write=False) as connection:
+            row = connection.execute(f"SELECT artifact_uri FROM {RUNS} WHERE run_uuid = ?",
+                                     (run_id,)).fetchone()
+        if row is None:
+            raise StoreError(f"Run '{run_id}' not found", RESOURCE_DOES_NOT_EXIST)
+        return row[0]
+
     def get_run(self, run_id: str) -> Run:
         """The run, whole (MLflow's error if there is none: a deleted run is still there)."""
         with self._transaction(write=False) as connection:

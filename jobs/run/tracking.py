@@ -127,7 +127,7 @@ class Tracker:
                 return self._client
             self._client = liteclient.mlflow_client(self.uri)
             if self.is_local_sqlite:
-                self._sql = SqlWriter.for_client(self._client, _now_ms)
+                self._sql = SqlWriter.for_client(self._client, liteclient.clock)
         return self._client
 
     @property
@@ -538,10 +538,6 @@ def curve_series(result: dict[str, Any], curve_every: int | None, monitor_every:
     return [Series(name, values[idx], steps[idx], timestamp)
             for name, values in ((vocab.C_REWARD, reward), (vocab.C_CUMULATIVE, cumulative),
                                  (vocab.C_CPU, cpu))]
-
-
-def _now_ms() -> int:
-    return vocab.now_ms()  # looked up on each call: tests fix the clock on vocab
 
 
 def _metric(key: str, value: Any, timestamp: int, step: int) -> Metric:
